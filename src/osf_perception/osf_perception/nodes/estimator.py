@@ -114,8 +114,10 @@ class Estimator(Node):
         self.latest_views = views
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
+        if not self.context.ok():  # shut down while estimating
+            return
         if first and self.tracker.state.light_estimate is not None:
-            self._publish_light(msg.header.stamp)
+            self.light_pub.publish(self._light_msg(msg.header.stamp))
         scene = self._scene(result, len(views), msg.step, msg.header.stamp)
         self.scene_pub.publish(scene)
         self._publish_overlay(views[0], msg.header)
@@ -128,7 +130,7 @@ class Estimator(Node):
                                   [conf] * len(boxes), np.zeros(3), step)
         return conv.arrays_to_scene(arrays, stamp)
 
-    def _publish_light(self, stamp) -> None:
+    def _light_msg(self, stamp) -> LightEstimate:
         st = self.tracker.state
         msg = LightEstimate()
         msg.header.stamp, msg.header.frame_id = stamp, conv.TABLE_FRAME
@@ -138,7 +140,7 @@ class Estimator(Node):
         msg.look_at.x, msg.look_at.y, msg.look_at.z = (float(v) for v in look)
         msg.intensity = float(st.light.intensity)
         msg.loss = float(st.light_estimate.loss)
-        self.light_pub.publish(msg)
+        return msg
 
     def _publish_overlay(self, view, header) -> None:
         cam = conv.CameraArrays(view.camera_name, view.intrinsics, view.table_from_camera)
@@ -160,12 +162,9 @@ class Estimator(Node):
         except (EstimationError, ValueError) as err:
             response.success, response.message = False, str(err)
             return response
-        self._publish_light(self.get_clock().now().to_msg())
+        response.light = self._light_msg(self.get_clock().now().to_msg())
+        self.light_pub.publish(response.light)
         response.success, response.message = True, f"light loss {estimate.loss:.4f}"
-        st = self.tracker.state
-        p = st.light.position or st.light.direction
-        response.light.position.x, response.light.position.y, response.light.position.z = p
-        response.light.intensity, response.light.loss = st.light.intensity, estimate.loss
         return response
 
     def _on_goal(self, request, response):

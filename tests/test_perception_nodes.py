@@ -1,0 +1,131 @@
+"""The perception chain over ROS: pybullet_bridge -> camera_ingest -> estimator, as installed
+executables, with quick KiloOSF models trained by this test session."""
+
+import numpy as np
+import pytest
+import rclpy
+from sensor_msgs.msg import Image
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.msg import LightEstimate, Observation, SceneState
+from osf_interfaces.srv import SetGoalFromImage
+
+from ros_harness import REPO, NodeProcess, executable, spin_until
+
+NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
+
+
+class Latest:
+    """Keeps the latest message of each topic it listens to."""
+
+    def __init__(self, node, topics):
+        self.node, self.msgs = node, {}
+        for topic, msg_type in topics.items():
+            node.create_subscription(msg_type, topic, self._keep(topic), 5)
+
+    def _keep(self, topic):
+        def callback(msg):
+            self.msgs[topic] = msg
+        return callback
+
+    def wait(self, topic, timeout):
+        spin_until(self.node, lambda: topic in self.msgs, timeout, f"a message on {topic}")
+        return self.msgs[topic]
+
+
+def call(node, client, request, timeout=120.0):
+    spin_until(node, client.service_is_ready, 30.0, f"the service {client.srv_name}")
+    future = client.call_async(request)
+    spin_until(node, future.done, timeout, f"the answer of {client.srv_name}")
+    return future.result()
+
+
+def position_errors(scene: SceneState, truth: SceneState) -> dict[str, float]:
+    est, ref = conv.scene_to_arrays(scene), conv.scene_to_arrays(truth)
+    assert est.names == ref.names == NAMES
+    return dict(zip(NAMES, np.linalg.norm(est.poses[:, :3] - ref.poses[:, :3], axis=1),
+                    strict=True))
+
+
+@pytest.fixture
+def estimator_command(quick_models):
+    for name in NAMES:
+        quick_models(name)
+    return [executable("osf_perception", "estimator"), "--ros-args",
+            "-p", f"model_dir:={quick_models.cache / 'kiloosf'}", "-p", "preset:=quick",
+            "-p", "initial.population:=80", "-p", "initial.iterations:=4",
+            "-p", "light.population:=12", "-p", "light.iterations:=2"]
+
+
+def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
+                                                                estimator_command):
+    context, domain_id = ros_context
+    node = rclpy.create_node("chain_test", context=context)
+    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+              "-p", "mode:=continuous", "-p", "publish_rate:=1.0", "-p", "settle_steps:=240",
+              "-p", "render_width:=320", "-p", "render_height:=240"]
+    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
+              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}"]
+    latest = Latest(node, {"/osf/scene": SceneState, "/osf/light": LightEstimate,
+                           "/osf/debug/overlay": Image, "/osf/observation": Observation,
+                           "/osf/goal": SceneState, "/sim/ground_truth": SceneState})
+    bad = node.create_publisher(Observation, "/osf/observation", 5)
+    goal_client = node.create_client(SetGoalFromImage, "/osf/set_goal_from_image")
+    with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
+            NodeProcess(estimator_command, domain_id) as e:
+        try:
+            scene = latest.wait("/osf/scene", 150.0)
+            errors = position_errors(scene, latest.msgs["/sim/ground_truth"])
+            assert max(errors.values()) < 0.03, errors
+            assert all(0 < o.confidence <= 1 for o in scene.objects)
+            light = latest.wait("/osf/light", 30.0)
+            assert light.header.frame_id == "table" and np.isfinite(light.loss)
+            overlay = latest.wait("/osf/debug/overlay", 30.0)
+            assert (overlay.width, overlay.height, overlay.encoding) == (128, 128, "rgb8")
+
+            # An observation from the ingest is 3 views at 128x128 with the bridge's masks.
+            observation = latest.msgs["/osf/observation"]
+            assert [v.camera_name for v in observation.views] == ["cam0", "cam1", "cam2"]
+            view = conv.view_to_arrays(observation.views[0])
+            assert view.rgb.shape == (128, 128, 3) and view.labels == NAMES
+
+            # A goal from the observed images: the same inverse rendering, on /osf/goal too.
+            answer = call(node, goal_client, SetGoalFromImage.Request(
+                goal_observation=observation))
+            assert answer.success, answer.message
+            assert max(position_errors(answer.goal, latest.msgs["/sim/ground_truth"])
+                       .values()) < 0.03
+            latest.wait("/osf/goal", 10.0)
+
+            # Bad input is refused with a reason, and the node keeps serving.
+            empty = call(node, goal_client, SetGoalFromImage.Request())
+            assert not empty.success and "no usable views" in empty.message
+            unmasked = Observation(views=[conv.arrays_to_view(
+                conv.ViewArrays(view.camera_name, view.rgb, None, [], view.intrinsics,
+                                view.table_from_camera))])
+            answer = call(node, goal_client, SetGoalFromImage.Request(
+                goal_observation=unmasked))
+            assert not answer.success and "no masks" in answer.message
+            # An observation without views, offered until one gets past the node's queue
+            # (depth 2, shared with the ingest's), and real ones still tracked after it.
+            for _ in range(6):
+                bad.publish(Observation())
+                latest.msgs.pop("/osf/scene", None)
+                latest.wait("/osf/scene", 60.0)
+            assert all(p.proc.poll() is None for p in (b, i, e))
+        finally:
+            node.destroy_node()
+        e.stop()
+        log = e.output()
+    assert "observation 0: the observation holds no usable views" in log, log
+
+
+def test_estimator_without_a_model_file_stops_with_a_reason(ros_context, tmp_path):
+    _, domain_id = ros_context
+    command = [executable("osf_perception", "estimator"), "--ros-args",
+               "-p", f"model_dir:={tmp_path}", "-p", "objects:=['003_cracker_box']"]
+    with NodeProcess(command, domain_id) as proc:
+        proc.proc.wait(60)
+        out = proc.output()
+    assert proc.proc.returncode == 2
+    assert f"{tmp_path}/003_cracker_box.quick.kiloosf.pt does not exist" in out
