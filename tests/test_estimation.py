@@ -10,6 +10,7 @@ from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
+    TRACKING_APPEARANCE,
     TRACKING_MASKS,
     Observation,
     PoseSearch,
@@ -39,15 +40,19 @@ def scene():
     rig = load_calibration(REPO / "calib" / "sim_default.yaml")
     sims = [SimCamera.from_calibration(c).scaled(128, 128) for c in rig]
     cams = [CameraArrays(s.name, s.intrinsics, s.table_from_camera) for s in sims]
+    light = Light(direction=SIM_LIGHT_DIR, shadow=False)
+    with World() as empty:
+        empty.reset([], np.zeros((0, 7)))
+        background = np.stack([empty.render(c, light).rgb for c in sims])
     world = World()
     layout = sample_scene(np.random.default_rng(21), [object_spec(n) for n in NAMES])
     world.reset(NAMES, layout.poses, layout.pusher_xy)
 
     def observe():
-        renders = [world.render(c, Light(direction=SIM_LIGHT_DIR, shadow=False)) for c in sims]
+        renders = [world.render(c, light) for c in sims]
         return Observation(cams, np.stack([r.rgb for r in renders]),
                            np.stack([r.labels for r in renders]),
-                           RenderLight(direction=SIM_LIGHT_DIR))
+                           RenderLight(direction=SIM_LIGHT_DIR), background)
 
     yield world, observe
     world.close()
@@ -87,6 +92,59 @@ def test_initial_estimate_from_masks_then_tracking_a_push(models, scene):
     tracked = estimate_poses(models, observe(), TRACKING_MASKS, first.poses, seed=1)
     assert np.all(position_errors(tracked.poses, truth) < 0.02)
     assert tracked.seconds < first.seconds
+
+
+def test_tracking_a_push_by_appearance_with_masks_in_the_first_frame_only(models, scene):
+    world, observe = scene
+    start = world.object_poses()
+    first = estimate_poses(models, observe(), INITIAL_MASKS, None, seed=0)
+    moved = start.copy()
+    moved[0, 1] -= 0.02
+    world.reset(NAMES, moved, settle_steps=60)
+    truth = world.object_poses()
+    later = observe()
+    unmasked = Observation(later.cameras, later.rgb, None, later.light, later.background)
+    assert TRACKING_APPEARANCE.loss == "mse" and TRACKING_APPEARANCE.image_size == 32
+    tracked = estimate_poses(models, unmasked, TRACKING_APPEARANCE, first.poses, seed=2)
+    assert np.all(position_errors(tracked.poses, truth) < 0.02), \
+        position_errors(tracked.poses, truth)
+    world.reset(NAMES, start, settle_steps=60)  # as the other tests expect the scene
+
+
+def test_any_renderer_can_score_the_search():
+    """The search needs only a scorer: here a quadratic bowl around a known scene."""
+    class Box:
+        bbox = (np.array([-0.02, -0.02, -0.02]), np.array([0.02, 0.02, 0.02]))
+
+    target = np.array([[0.12, -0.07, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [-0.05, 0.15, 0.04, 0.0, 0.0, 0.0, 1.0]])
+    calls = []
+
+    def bowl(poses, obs, loss):
+        calls.append(len(poses))
+        return ((poses[..., :3] - target[None, :, :3]) ** 2).sum(axis=(1, 2))
+
+    start = target.copy()
+    start[:, :2] += [[0.03, -0.02], [-0.02, 0.03]]
+    result = estimate_poses([Box(), Box()], Observation([], None, None), PoseSearch(0.02, 40, 30),
+                            start, seed=3, scorer=bowl)
+    assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
+    assert sum(calls) == result.renders and result.history == sorted(result.history,
+                                                                     reverse=True)
+
+
+def test_observations_resize_with_their_intrinsics(scene):
+    _, observe = scene
+    obs = observe()
+    small = obs.resized(32)
+    assert small.rgb.shape == (3, 32, 32, 3) and small.labels.shape == (3, 32, 32)
+    assert small.background.shape == (3, 32, 32, 3)
+    for big, cam in zip(obs.cameras, small.cameras, strict=True):
+        np.testing.assert_allclose(cam.intrinsics.k[0, 0], big.intrinsics.k[0, 0] / 4)
+        np.testing.assert_allclose(cam.intrinsics.k[0, 2] + 0.5, (big.intrinsics.k[0, 2] + 0.5)
+                                   / 4)
+    assert set(np.unique(small.labels)) <= set(np.unique(obs.labels))
+    assert obs.resized(128) is obs
 
 
 def test_light_estimate_is_within_20_degrees(models, scene):

@@ -229,3 +229,15 @@ def test_renders_agree_with_k_to_a_fraction_of_a_pixel(width, height, cx, cy):
         w.reset(["036_wood_block"], [[0, 0, 0, 0, 0, 0, 1]])
         v, u = np.nonzero(w.render(cam, Light(shadow=False)).labels)
     assert abs(u.mean() - cx) < 0.1 and abs(v.mean() - cy) < 0.1
+
+
+def test_place_puts_objects_at_poses_without_physics(world):
+    names = ["003_cracker_box", "024_bowl"]
+    world.reset(names, np.array([[0.0, 0.0, 0.2, 0, 0, 0, 1], [0.2, 0.1, 0.2, 0, 0, 0, 1.0]]),
+                settle_steps=0)
+    target = np.array([[0.1, -0.1, 0.3, *Rotation.from_euler("z", 0.4).as_quat()],
+                       [-0.2, 0.05, 0.5, *Rotation.from_euler("x", 0.2).as_quat()]])
+    world.place(target)
+    np.testing.assert_allclose(world.object_poses(), target, atol=1e-6)
+    with pytest.raises(ValueError, match="NaN"):
+        world.place(np.full((2, 7), np.nan))

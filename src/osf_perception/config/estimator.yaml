@@ -1,19 +1,24 @@
 # Parameters of the estimator node; the searches are the appendix's (section 3.1, masks in all
-# frames). For masks in the first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse.
+# frames). For masks in the first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse
+# and tracking.image_size 32, with background_dir set (the appearance loss renders over it).
 /estimator:
   ros__parameters:
     objects: ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
     model_dir: ""             # "" = $OSF_PUSH_CACHE/kiloosf (~/.cache/osf-push/kiloosf)
     preset: quick             # quick or full models
+    background_dir: ""        # <camera>.png empty-table captures; "" = none
+    cameras: ["cam0", "cam1", "cam2"]
     seed: 0
     initial.sigma: 0.2
     initial.population: 500
     initial.iterations: 10
     initial.loss: iou
+    initial.image_size: 0     # 0 = as observed
     tracking.sigma: 0.01
     tracking.population: 50
     tracking.iterations: 2
     tracking.loss: iou
+    tracking.image_size: 0
     light.model: sim          # sim, real or none
     light.sigma: 0.8
     light.population: 50

@@ -65,6 +65,18 @@ def background_mask(frame: np.ndarray, empty: np.ndarray, threshold: float = 30.
     return out
 
 
+def load_backgrounds(folder: str | Path, cameras: list[str]) -> dict[str, np.ndarray]:
+    """RGB empty-table captures ``<folder>/<camera>.png``, one per camera."""
+    out = {}
+    for cam in cameras:
+        path = Path(folder) / f"{cam}.png"
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise IngestError(f"no empty-table capture {path} for camera {cam!r}")
+        out[cam] = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return out
+
+
 class FrameSource:
     """Frames from OpenCV: a V4L2 device (an int or /dev/videoN), a video file, or a folder of
     images (sorted by name). ``read()`` returns RGB or None at the end of a file or folder."""

@@ -87,9 +87,20 @@ class PushDataConfig:
 def push_trajectory(world: World, config: PushDataConfig, seed: int) -> dict[str, np.ndarray]:
     """One random scene and push sequence, recorded per the appendix."""
     rng = np.random.default_rng(seed)
-    names = list(rng.choice(config.object_names, size=config.objects_per_scene, replace=False))
-    specs = [object_spec(n, config.ycb_root) for n in names]
-    layout = sample_scene(rng, specs, config.scene, config.world.pusher_radius)
+    # Some draws (a plate, a pitcher and a cracker box) cannot lie apart in the appendix's
+    # 30 x 30 cm region: those objects are drawn again, from the same generator.
+    for _ in range(50):
+        names = list(rng.choice(config.object_names, size=config.objects_per_scene,
+                                replace=False))
+        specs = [object_spec(n, config.ycb_root) for n in names]
+        try:
+            layout = sample_scene(rng, specs, config.scene, config.world.pusher_radius)
+            break
+        except RuntimeError:
+            continue
+    else:
+        raise RuntimeError(f"no {config.objects_per_scene} of {list(config.object_names)} "
+                           f"could be placed apart in 50 draws")
     world.reset(names, layout.poses, layout.pusher_xy)
     actions = random_pushes(rng, config.steps, config.velocity_limit)
     poses, pusher, applied = [world.object_poses()], [world.pusher_position()], []

@@ -158,6 +158,16 @@ class World:
         self._target = xy.copy()
         return body
 
+    def place(self, poses: np.ndarray) -> None:
+        """Put the objects at ``poses`` (N, 7) at once, without physics: for rendering
+        hypotheses (an oracle renderer), not for simulating."""
+        poses = np.asarray(poses, dtype=float).reshape(len(self._bodies), 7)
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("object poses hold NaN or infinite values")
+        for body, pose in zip(self._bodies, poses, strict=True):
+            pb.resetBasePositionAndOrientation(body, pose[:3].tolist(), pose[3:].tolist(),
+                                               physicsClientId=self.client)
+
     # --- stepping --------------------------------------------------------------------------
     def clamp_velocity(self, velocity) -> np.ndarray:
         """The velocity the pusher will really take: finite, planar, at most the speed limit."""

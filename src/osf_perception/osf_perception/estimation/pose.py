@@ -4,19 +4,22 @@ Each object is 7 numbers, position in [-0.5, 0.5] x [-0.5, 0.5] x [0, 0.1] and a
 quaternion in [-0.3, 0.3]^4 (normalised before rendering); all objects are optimised jointly. The
 loop is cmaes' ask/tell: ask a population, render it in one batched call, score, tell. Losses:
 ``iou`` (1 - mask IoU, summed over objects and views; silhouettes only), ``mse`` (appearance
-MSE of full renders) or ``both``.
+MSE of full renders) or ``both``. The renderer is a parameter (a ``Scorer``): KiloOSF by
+default; benchmarks plug in PyBullet rendering the true shapes as an oracle.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 from cmaes import CMA
 
 from osf_interfaces.arrays import CameraArrays
+from osf_perception.ingest import resize_view
 from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, render_views
 from osf_perception.kiloosf.silhouette import render_silhouettes
 
@@ -33,19 +36,26 @@ class PoseSearch:
     population: int
     iterations: int
     loss: str = "iou"
+    image_size: int | None = None   # render the population at this longer side, px (None: as
+                                    # observed); the observation is area-resized to match
 
     def __post_init__(self):
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
         if self.sigma <= 0 or self.population < 2 or self.iterations < 1:
             raise ValueError("sigma > 0, population >= 2 and iterations >= 1 are needed")
+        if self.image_size is not None and self.image_size < 8:
+            raise ValueError(f"image_size must be at least 8 px, got {self.image_size}")
 
 
 # Appendix section 3.1 (masks in all frames / masks in the first frame only) and section 7.
 INITIAL_MASKS = PoseSearch(sigma=0.2, population=500, iterations=10, loss="iou")
 TRACKING_MASKS = PoseSearch(sigma=0.01, population=50, iterations=2, loss="iou")
 INITIAL_FIRST_MASK = PoseSearch(sigma=0.2, population=1000, iterations=20, loss="iou")
-TRACKING_APPEARANCE = PoseSearch(sigma=0.01, population=500, iterations=2, loss="mse")
+# Ours: the appearance search renders its 500 candidates at 32 px (1/16 of the pixels of 128 px
+# renders, ~15x faster; the MSE of area-filtered images still resolves millimetres).
+TRACKING_APPEARANCE = PoseSearch(sigma=0.01, population=500, iterations=2, loss="mse",
+                                 image_size=32)
 REAL_FROM_PRIOR = PoseSearch(sigma=0.05, population=15, iterations=125, loss="iou")
 
 
@@ -57,6 +67,32 @@ class Observation:
     rgb: np.ndarray | None          # (V, H, W, 3) uint8, or None for masks only
     labels: np.ndarray | None       # (V, H, W) uint8: k = the k-th object of the estimate
     light: RenderLight = field(default_factory=RenderLight)
+    background: np.ndarray | None = None  # (V, H, W, 3) uint8 empty-table captures: renders
+                                          # are composited over them and compared everywhere
+
+    def resized(self, longer_side: int) -> Observation:
+        """The same observation at another resolution, intrinsics scaled to match."""
+        h, w = (self.rgb if self.rgb is not None else self.labels).shape[1:3]
+        scale = longer_side / max(w, h)
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        if size == (w, h):
+            return self
+        rgb, labels, background, cams = [], [], [], []
+        blank = np.zeros((h, w, 3), np.uint8)
+        for i, cam in enumerate(self.cameras):
+            image = self.rgb[i] if self.rgb is not None else blank
+            mask = self.labels[i] if self.labels is not None else None
+            small, small_mask, intr = resize_view(image, mask, cam.intrinsics, *size)
+            rgb.append(small)
+            labels.append(small_mask)
+            if self.background is not None:
+                background.append(resize_view(self.background[i], None, cam.intrinsics,
+                                              *size)[0])
+            cams.append(CameraArrays(cam.name, intr, cam.table_from_camera))
+        return replace(self, cameras=cams,
+                       rgb=np.stack(rgb) if self.rgb is not None else None,
+                       labels=np.stack(labels) if self.labels is not None else None,
+                       background=np.stack(background) if background else None)
 
 
 @dataclass
@@ -100,7 +136,11 @@ def bounds(models) -> np.ndarray:
     return np.array(out, dtype=np.float64)
 
 
-def _iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
+# A renderer for the search: loss of each candidate scene (P, N, 7) against an observation.
+Scorer = Callable[[np.ndarray, "Observation", str], np.ndarray]
+
+
+def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
     """Sum over objects and views of (1 - IoU); pred (P, V, H, W), observed (V, H, W)."""
     loss = torch.zeros(pred.shape[0])
     for k in range(1, n + 1):
@@ -111,40 +151,62 @@ def _iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tenso
     return loss
 
 
-def appearance_loss(models, poses, obs: Observation, settings: RenderSettings) -> torch.Tensor:
-    """Appearance MSE per candidate over the observed object pixels (the table is not modelled)."""
-    out = render_views(models, poses, obs.cameras, obs.light, settings)
+def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: Observation) -> torch.Tensor:
+    """Appearance MSE per candidate of renders rgb (P, V, H, W, 3) in [0, 1] with their labels.
+
+    With an empty-table background the renders are whole images and every pixel counts; without
+    one (the table is not modelled) the pixels that the observation or the render call object."""
     target = torch.as_tensor(obs.rgb, dtype=torch.float32) / 255.0
+    err = ((rgb - target[None]) ** 2).mean(-1)
+    if obs.background is not None:
+        return err.flatten(1).mean(1)
     region = torch.as_tensor(obs.labels > 0) if obs.labels is not None else \
         torch.ones(target.shape[:3], dtype=torch.bool)
-    # Pixels the observation calls object, and pixels the render calls object.
-    both = region[None] | (out.labels > 0)
-    err = ((out.rgb - target[None]) ** 2).mean(-1) * both
-    return err.flatten(1).sum(1) / both.flatten(1).sum(1).clamp(min=1)
+    both = region[None] | (labels > 0)
+    return (err * both).flatten(1).sum(1) / both.flatten(1).sum(1).clamp(min=1)
+
+
+def appearance_loss(models, poses, obs: Observation, settings: RenderSettings) -> torch.Tensor:
+    """Appearance MSE per candidate of KiloOSF renders (over the background when there is one)."""
+    out = render_views(models, poses, obs.cameras, obs.light, settings)
+    rgb = out.rgb
+    if obs.background is not None:
+        bg = torch.as_tensor(obs.background, dtype=torch.float32) / 255.0
+        rgb = rgb + (1 - out.alpha)[..., None] * (bg - torch.tensor(settings.background))
+    return image_error(rgb, out.labels, obs)
 
 
 def score(models, poses: np.ndarray, obs: Observation, loss: str,
           settings: RenderSettings | None = None) -> np.ndarray:
-    """Loss of each candidate scene (P, N, 7) against ``obs``."""
+    """Loss of each candidate scene (P, N, 7) against ``obs``, rendered by the KiloOSF models."""
     n = len(models)
     total = torch.zeros(poses.shape[0])
     if loss in ("iou", "both"):
         if obs.labels is None:
             raise ValueError("the iou loss needs observed masks")
-        total += _iou_loss(render_silhouettes(models, poses, obs.cameras),
-                           torch.as_tensor(obs.labels), n)
+        total += iou_loss(render_silhouettes(models, poses, obs.cameras),
+                          torch.as_tensor(obs.labels), n)
     if loss in ("mse", "both"):
         if obs.rgb is None:
             raise ValueError("the mse loss needs observed images")
         total += appearance_loss(models, poses, obs, settings or RenderSettings()) * (
-            10.0 if loss == "both" else 1.0)
+            MSE_WEIGHT_IN_BOTH if loss == "both" else 1.0)
     return total.numpy().astype(np.float64)
 
 
-def triangulate_masks(obs: Observation, n: int, models=None) -> np.ndarray:
+MSE_WEIGHT_IN_BOTH = 10.0  # an MSE of 0.01 weighs as much as 0.1 of IoU
+
+
+def kiloosf_scorer(models, settings: RenderSettings | None = None) -> Scorer:
+    return lambda poses, obs, loss: score(models, poses, obs, loss, settings)
+
+
+def triangulate_masks(obs: Observation, n: int, models=None,
+                      scorer: Scorer | None = None) -> np.ndarray:
     """(N, 7) upright poses at the points nearest to every view's ray through each object's mask
     centroid: where the initial search starts (the appendix leaves its mean open). Objects seen
-    in fewer than two views start at the table's centre."""
+    in fewer than two views start at the table's centre. With ``models`` (anything with a
+    ``bbox``), positions are clipped to the bounds and each yaw swept by ``scorer``."""
     from osf_interfaces.arrays import pose_to_matrix
 
     poses = np.tile([0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0], (n, 1))
@@ -171,45 +233,49 @@ def triangulate_masks(obs: Observation, n: int, models=None) -> np.ndarray:
     if models is not None:
         lo, hi = bounds(models).reshape(n, 7, 2)[:, :3].transpose(2, 0, 1)
         poses[:, :3] = np.clip(poses[:, :3], lo, hi)
-        if obs.labels is not None:
-            poses = _sweep_yaw(models, poses, obs)
+        poses = _sweep_yaw(scorer or kiloosf_scorer(models), poses, obs)
     return poses
 
 
-def _sweep_yaw(models, poses: np.ndarray, obs: Observation, steps: int = 12) -> np.ndarray:
+def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation,
+               steps: int = 12) -> np.ndarray:
     """Per object in turn, the best of ``steps`` yaws by mask IoU (a silhouette cannot tell a
     box from itself turned by 180 degrees, so half a turn is enough)."""
     from scipy.spatial.transform import Rotation
 
     poses = poses.copy()
     yaws = np.arange(steps) * np.pi / steps
-    for k in range(len(models)):
+    for k in range(len(poses)):
         trials = np.repeat(poses[None], steps, axis=0)
         trials[:, k, 3:] = Rotation.from_euler("z", yaws[:, None]).as_quat()
-        poses = trials[int(np.argmin(score(models, trials, obs, "iou")))]
+        poses = trials[int(np.argmin(scorer(trials, obs, "iou")))]
     return poses
 
 
 def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.ndarray | None,
-                   seed: int = 0, settings: RenderSettings | None = None) -> PoseEstimate:
+                   seed: int = 0, settings: RenderSettings | None = None,
+                   scorer: Scorer | None = None) -> PoseEstimate:
     """Run CMA-ES from ``initial`` (N, 7), or, when None, from upright poses at the triangulated
-    mask centroids (the table's centre without masks)."""
+    mask centroids (the table's centre without masks). ``scorer`` renders and scores candidates
+    (default: the KiloOSF ``models``; ``models`` then only need a ``bbox`` for the bounds)."""
     n = len(models)
     t0 = time.perf_counter()
+    scorer = scorer or kiloosf_scorer(models, settings)
+    if search.image_size is not None:
+        obs = obs.resized(search.image_size)
     box = bounds(models)
     if initial is None:
-        initial = triangulate_masks(obs, n, models)
+        initial = triangulate_masks(obs, n, models, scorer)
     mean = poses_to_params(initial, models)
     opt = CMA(mean=mean, sigma=search.sigma, bounds=box, seed=seed,
               population_size=search.population)
     # The start itself competes: the estimate is never worse than where the search began.
     best_x = mean
-    best_loss = float(score(models, params_to_poses(mean[None], n), obs, search.loss,
-                            settings)[0])
+    best_loss = float(scorer(params_to_poses(mean[None], n), obs, search.loss)[0])
     history, renders = [], 1
     for _ in range(search.iterations):
         xs = np.stack([opt.ask() for _ in range(opt.population_size)])
-        losses = score(models, params_to_poses(xs, n), obs, search.loss, settings)
+        losses = scorer(params_to_poses(xs, n), obs, search.loss)
         renders += len(xs)
         opt.tell(list(zip(xs, losses, strict=True)))
         i = int(np.argmin(losses))
@@ -217,8 +283,7 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
             best_x, best_loss = xs[i], float(losses[i])
         history.append(best_loss)
     # CMA-ES's mean often beats every sample it drew (it averages the good ones).
-    mean_loss = float(score(models, params_to_poses(opt.mean[None], n), obs, search.loss,
-                            settings)[0])
+    mean_loss = float(scorer(params_to_poses(opt.mean[None], n), obs, search.loss)[0])
     renders += 1
     if mean_loss < best_loss or not np.isfinite(best_loss):
         best_x, best_loss = opt.mean.copy(), mean_loss

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from osf_interfaces.arrays import CameraArrays, ViewArrays
@@ -48,8 +49,10 @@ class TrackerState:
 
 
 def observation_from_views(views: list[ViewArrays], names: list[str], light: RenderLight,
-                           need_masks: bool) -> Observation:
-    """Stack views into an Observation with mask values renumbered to ``names`` order."""
+                           need_masks: bool,
+                           backgrounds: dict[str, np.ndarray] | None = None) -> Observation:
+    """Stack views into an Observation with mask values renumbered to ``names`` order, and the
+    cameras' empty-table captures (resized to the views) when every view has one."""
     if not views:
         raise EstimationError("the observation holds no views")
     sizes = {v.rgb.shape[:2] for v in views}
@@ -68,14 +71,23 @@ def observation_from_views(views: list[ViewArrays], names: list[str], light: Ren
                     labels[i][v.mask == value] = names.index(name) + 1
     elif need_masks:
         raise EstimationError("the observation carries no masks and the search needs them")
-    return Observation(cams, rgb, labels, light)
+    background = None
+    if backgrounds and all(v.camera_name in backgrounds for v in views):
+        h, w = rgb.shape[1:3]
+        background = np.stack([cv2.resize(backgrounds[v.camera_name], (w, h),
+                                          interpolation=cv2.INTER_AREA) for v in views])
+    return Observation(cams, rgb, labels, light, background)
 
 
 class Tracker:
-    def __init__(self, models, settings: TrackerSettings | None = None):
+    def __init__(self, models, settings: TrackerSettings | None = None,
+                 backgrounds: dict[str, np.ndarray] | None = None):
+        """``backgrounds``: per camera an RGB empty-table capture (any size of the camera's
+        aspect), which the appearance loss composites renders over."""
         if not models:
             raise ValueError("the tracker needs at least one object model")
         self.models = list(models)
+        self.backgrounds = backgrounds or {}
         self.names = [m.name for m in self.models]
         self.settings = settings or TrackerSettings()
         self.state = TrackerState()
@@ -96,7 +108,8 @@ class Tracker:
         s, st = self.settings, self.state
         first = st.poses is None
         search = s.initial if first else s.tracking
-        obs = observation_from_views(views, self.names, st.light, search.loss != "mse")
+        obs = observation_from_views(views, self.names, st.light, search.loss != "mse",
+                                     self.backgrounds)
         self._check_masks(obs, search)
         result = estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates)
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
@@ -111,7 +124,7 @@ class Tracker:
         st = self.state
         if st.poses is None:
             raise EstimationError("the light is estimated at known poses: no poses yet")
-        obs = observation_from_views(views, self.names, st.light, need_masks=False)
+        obs = observation_from_views(views, self.names, st.light, False, self.backgrounds)
         estimate = estimate_light(self.models, st.poses, obs, self.settings.light or SIM_LIGHT,
                                   seed=self.settings.seed)
         if not np.all(np.isfinite(estimate.light.direction)):
@@ -122,7 +135,7 @@ class Tracker:
     def estimate_goal(self, views: list[ViewArrays]) -> PoseEstimate:
         """Poses of a goal arrangement from its images: the initial search, state untouched."""
         obs = observation_from_views(views, self.names, self.state.light,
-                                     self.settings.initial.loss != "mse")
+                                     self.settings.initial.loss != "mse", self.backgrounds)
         self._check_masks(obs, self.settings.initial)
         return estimate_poses(self.models, obs, self.settings.initial, None,
                               seed=self.settings.seed)

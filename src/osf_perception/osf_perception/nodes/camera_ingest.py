@@ -11,9 +11,7 @@ without it only if the minimum of views is met.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
-import cv2
 import numpy as np
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
@@ -32,6 +30,7 @@ from osf_perception.ingest import (
     IngestError,
     ViewBundler,
     background_mask,
+    load_backgrounds,
     resize_view,
 )
 
@@ -85,12 +84,7 @@ class CameraIngest(Node):
                                    s.min_views or len(s.cameras))
         self.backgrounds = {}
         if s.mask_source == "background":
-            for cam in s.cameras:
-                path = Path(s.background_dir) / f"{cam}.png"
-                bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-                if bgr is None:
-                    raise IngestError(f"no empty-table capture {path} for camera {cam!r}")
-                self.backgrounds[cam] = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            self.backgrounds = load_backgrounds(s.background_dir, list(s.cameras))
         self.images: dict[str, dict[tuple[int, int], tuple]] = {c: {} for c in s.cameras}
         self.masks: dict[str, dict[tuple[int, int], Image]] = {c: {} for c in s.cameras}
         self.mask_labels: dict[str, dict[tuple[int, int], list[str]]] = {c: {} for c in s.cameras}

@@ -25,6 +25,7 @@ from osf_interfaces.srv import EstimateLight, SetGoalFromImage
 from osf_perception.estimation.light import LightSearch
 from osf_perception.estimation.pose import PoseSearch
 from osf_perception.estimation.tracker import EstimationError, Tracker, TrackerSettings
+from osf_perception.ingest import IngestError, load_backgrounds
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError
 from osf_perception.kiloosf.renderer import render_views
 
@@ -35,6 +36,8 @@ class EstimatorSettings:
     model_dir: str
     preset: str
     tracker: TrackerSettings
+    background_dir: str
+    cameras: list[str]
 
 
 class Estimator(Node):
@@ -45,7 +48,8 @@ class Estimator(Node):
         for name in s.objects:
             path = Path(s.model_dir).expanduser() / f"{name}.{s.preset}.kiloosf.pt"
             models.append(KiloOSF.load(path, name))
-        self.tracker = Tracker(models, s.tracker)
+        backgrounds = load_backgrounds(s.background_dir, s.cameras) if s.background_dir else None
+        self.tracker = Tracker(models, s.tracker, backgrounds)
         self.latest_views = None
         self.scene_pub = self.create_publisher(SceneState, "/osf/scene", 5)
         self.goal_pub = self.create_publisher(SceneState, "/osf/goal", 5)
@@ -63,11 +67,13 @@ class Estimator(Node):
                 name, default, ParameterDescriptor(description=description)).value
 
         def search(prefix, sigma, population, iterations, loss):
+            size = int(declare(f"{prefix}.image_size", 0, f"{prefix}: render candidates at "
+                               "this longer side, px; 0 = the observation's size"))
             return PoseSearch(
                 float(declare(f"{prefix}.sigma", sigma, f"{prefix} search: CMA-ES sigma")),
                 int(declare(f"{prefix}.population", population, f"{prefix}: population")),
                 int(declare(f"{prefix}.iterations", iterations, f"{prefix}: iterations")),
-                declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"))
+                declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"), size or None)
 
         from osf_sim_bridge.shards import default_cache_dir
 
@@ -76,6 +82,10 @@ class Estimator(Node):
         model_dir = declare("model_dir", "", "folder of <name>.<preset>.kiloosf.pt; empty = "
                             "the cache's kiloosf folder")
         preset = declare("preset", "quick", "which trained models to load: quick or full")
+        background_dir = declare("background_dir", "", "folder of <camera>.png empty-table "
+                                 "captures the appearance loss renders over; empty = none")
+        cameras = list(declare("cameras", ["cam0", "cam1", "cam2"], "cameras with an "
+                               "empty-table capture in background_dir"))
         light_model = declare("light.model", "sim", "sim, real or none (keep the default "
                               "light)")
         light = None
@@ -89,7 +99,7 @@ class Estimator(Node):
             tracking=search("tracking", 0.01, 50, 2, "iou"),
             light=light, seed=int(declare("seed", 0, "CMA-ES seed")))
         return EstimatorSettings(objects, model_dir or str(default_cache_dir() / "kiloosf"),
-                                 preset, tracker)
+                                 preset, tracker, background_dir, cameras)
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
@@ -188,7 +198,7 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ModelFileError, ValueError) as err:
+    except (ModelFileError, IngestError, ValueError) as err:
         print(f"estimator: {err}", flush=True)
         raise SystemExit(2) from None
     finally:
