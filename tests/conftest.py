@@ -36,3 +36,13 @@ def quick_models(tmp_path_factory):
 
     get.cache = cache
     return get
+
+
+@pytest.fixture(scope="session")
+def quick_dynamics(tmp_path_factory):
+    """(model, report, cache): the quick-preset PropNet dynamics, trained once per session."""
+    from osf_planner.propnet.training import PRESETS, train_dynamics
+
+    cache = tmp_path_factory.mktemp("dynamics-cache")
+    model, report = train_dynamics(PRESETS["quick"], cache, seed=0, progress=False)
+    return model, report, cache

@@ -21,6 +21,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "train_dynamics = osf_planner.propnet.training:main",
+            "planner = osf_planner.nodes.planner:main",
+            "push_demo = osf_planner.demo:main",
         ],
     },
 )

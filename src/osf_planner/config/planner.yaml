@@ -1,0 +1,21 @@
+# Parameters of the planner node (descriptions: the node's declared parameters). MPPI numbers are
+# the appendix's (section 5).
+/planner:
+  ros__parameters:
+    preset: full              # dynamics/propnet.<preset>.pt in the cache
+    model_path: ""            # or an explicit model file
+    mode: closed_loop         # or open_loop (plan once, play the sequence)
+    horizon: 30
+    samples: 0                # 0 = 800 for 3 objects, 400 for 2 and 4
+    gamma: 10.0
+    noise_variance: 0.04
+    beta: 0.5
+    action_limit: 0.3         # m/s per axis
+    final_weight: 1.0
+    orientation_weight: 0.0   # m of cost per rad
+    open_loop_iterations: 10
+    seed: 0
+    scene_timeout: 1.0        # s without a fresh scene -> stop the pusher
+    max_speed: 0.45           # m/s, never commanded faster
+    episode_actions: 50
+    position_tolerance: 0.0   # m; 0 = run all actions

@@ -1,0 +1,93 @@
+"""Model-predictive path integral control over pusher velocities (appendix section 5).
+
+Each plan: draw ``samples`` action sequences around the current mean plan with correlated
+Gaussian noise, roll them all out through the dynamics in one batch, weight each by
+exp(-gamma * normalised cost), and take the weighted mean as the new plan. After an action is
+executed the plan is shifted by one step (the remaining plan warm-starts the next), as the
+appendix replans after every action.
+
+Noise: N(0, sigma^2) per action dimension with sigma^2 = 0.04, correlated between consecutive
+steps with coefficient beta (the correlated sampler of Nagabandi et al.): an AR(1) process
+n_t = beta * n_{t-1} + sqrt(1 - beta^2) * e_t, which keeps the variance at sigma^2 and makes
+corr(n_t, n_{t-1}) = beta exactly. Costs are normalised to [0, 1] over the samples before the
+exponential, so gamma means the same whatever the cost's units.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass(frozen=True)
+class MPPIConfig:
+    horizon: int = 30              # appendix section 5
+    samples: int = 800             # appendix section 5: 800 for 3 objects, 400 for 2 and 4
+    gamma: float = 10.0            # appendix section 5
+    noise_variance: float = 0.04   # appendix section 5
+    beta: float = 0.5              # appendix section 5
+    action_limit: float = 0.3      # m/s per axis: the velocities the dynamics were trained on
+    action_dims: int = 2
+
+    def __post_init__(self):
+        if self.horizon < 1 or self.samples < 2:
+            raise ValueError("MPPI needs horizon >= 1 and samples >= 2")
+        if not 0.0 <= self.beta < 1.0:
+            raise ValueError(f"beta must lie in [0, 1), got {self.beta}")
+        if self.noise_variance <= 0 or self.gamma <= 0 or self.action_limit <= 0:
+            raise ValueError("noise_variance, gamma and action_limit must be positive")
+
+
+def samples_for(objects: int) -> int:
+    """The appendix's sample count: 800 for 3 objects, 400 for 2 and 4."""
+    return 800 if objects == 3 else 400
+
+
+def correlated_noise(samples: int, horizon: int, dims: int, variance: float, beta: float,
+                     generator: torch.Generator) -> torch.Tensor:
+    """(samples, horizon, dims) AR(1) noise of variance ``variance``, lag-1 correlation beta."""
+    e = torch.randn(samples, horizon, dims, generator=generator) * math.sqrt(variance)
+    out = torch.empty_like(e)
+    out[:, 0] = e[:, 0]
+    keep = math.sqrt(1.0 - beta ** 2)
+    for t in range(1, horizon):
+        out[:, t] = beta * out[:, t - 1] + keep * e[:, t]
+    return out
+
+
+class MPPI:
+    """The planner's state is its mean plan (horizon, dims)."""
+
+    def __init__(self, config: MPPIConfig | None = None, seed: int = 0):
+        self.config = config or MPPIConfig()
+        self.generator = torch.Generator().manual_seed(seed)
+        self.mean = torch.zeros(self.config.horizon, self.config.action_dims)
+
+    def reset(self) -> None:
+        self.mean.zero_()
+
+    @torch.no_grad()
+    def plan(self, rollout_cost: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """Update and return the mean plan; ``rollout_cost`` maps (S, H, D) actions to (S,)."""
+        c = self.config
+        noise = correlated_noise(c.samples, c.horizon, c.action_dims, c.noise_variance, c.beta,
+                                 self.generator)
+        actions = (self.mean[None] + noise).clamp(-c.action_limit, c.action_limit)
+        actions[0] = self.mean.clamp(-c.action_limit, c.action_limit)  # the plan itself
+        costs = rollout_cost(actions)
+        finite = torch.isfinite(costs)
+        if not finite.any():
+            raise FloatingPointError("every MPPI rollout's cost is NaN or infinite")
+        costs = torch.where(finite, costs, costs[finite].max())
+        spread = (costs.max() - costs.min()).clamp(min=1e-12)
+        weights = torch.softmax(-c.gamma * (costs - costs.min()) / spread, 0)
+        self.mean = (weights[:, None, None] * actions).sum(0)
+        self.last_costs = costs
+        return self.mean.clone()
+
+    def shift(self) -> None:
+        """Drop the executed first action; the remaining plan warm-starts the next."""
+        self.mean = torch.cat([self.mean[1:], torch.zeros(1, self.config.action_dims)])

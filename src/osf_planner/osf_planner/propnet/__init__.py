@@ -1,0 +1,1 @@
+"""PropNet-style graph dynamics of pushed objects (appendix section 4)."""

@@ -1,0 +1,54 @@
+"""The scene as a graph: one node per object plus one for the pusher, edges between near nodes.
+
+Node input (appendix section 4): the node's pose, the pusher's action, an is-pusher flag and the
+node's bounding box (min and max, object frame). The pusher's node has the identity orientation
+and the pusher cylinder's box. Edges join two nodes whose planar centre distance is below half
+the sum of their largest bbox sides plus 0.03 m (our reading of "the largest axis of the
+axis-aligned bounding box of both objects plus epsilon": two boxes closer than that may touch
+within one action). Everything is batched over B scenes with a fixed node count.
+"""
+
+from __future__ import annotations
+
+import torch
+
+EDGE_MARGIN = 0.03            # appendix section 4: epsilon
+NODE_FEATURES = 16            # position 3, quaternion 4, action 2, is-pusher 1, bbox 3 + 3
+
+
+def pusher_box(radius: float, height: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The pusher's box in its own frame, whose origin is the centre of its tip."""
+    return (torch.tensor([-radius, -radius, 0.0]), torch.tensor([radius, radius, height]))
+
+
+def canonical(quat: torch.Tensor) -> torch.Tensor:
+    """q and -q are one rotation: keep w >= 0 so the network sees one of them."""
+    return torch.where(quat[..., 3:4] < 0, -quat, quat)
+
+
+def node_features(poses: torch.Tensor, pusher: torch.Tensor, action: torch.Tensor,
+                  bbox_min: torch.Tensor, bbox_max: torch.Tensor,
+                  pusher_bbox: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """(B, N + 1, 16) features; objects first, the pusher last.
+
+    poses (B, N, 7), pusher (B, 3) tip position, action (B, 2) velocity, bbox_* (B, N, 3)."""
+    b, n = poses.shape[:2]
+    identity = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(b, 1, 4)
+    pose = torch.cat([torch.cat([poses[..., :3], pusher[:, None]], 1),
+                      torch.cat([canonical(poses[..., 3:]), identity], 1)], -1)
+    act = action[:, None].expand(b, n + 1, 2)
+    flag = torch.zeros(b, n + 1, 1)
+    flag[:, n] = 1.0
+    lo = torch.cat([bbox_min, pusher_bbox[0].expand(b, 1, 3)], 1)
+    hi = torch.cat([bbox_max, pusher_bbox[1].expand(b, 1, 3)], 1)
+    return torch.cat([pose, act, flag, lo, hi], -1)
+
+
+def edges(features: torch.Tensor, margin: float = EDGE_MARGIN) -> torch.Tensor:
+    """(B, M, M) bool adjacency, receiver i <- sender j, no self edges."""
+    xy = features[..., :2]
+    size = (features[..., 13:16] - features[..., 10:13]).amax(-1)          # largest bbox side
+    dist = torch.linalg.norm(xy[:, :, None] - xy[:, None], dim=-1)
+    reach = (size[:, :, None] + size[:, None]) / 2 + margin
+    eye = torch.eye(features.shape[1], dtype=torch.bool)
+    return (dist < reach) & ~eye

@@ -1,0 +1,164 @@
+"""The PropNet dynamics: one action's motion of every object, from the scene graph.
+
+step: features -> normalise -> encode nodes and edges -> 3 propagation steps -> predict each
+object's normalised motion -> de-normalise -> move the objects. An object that no path of edges
+(at most as long as the propagation steps) joins to the pusher is left where it is: only the
+pusher brings motion, and the edge rule is what says two bodies may touch within one action
+(else the network's small output noise would drift every object at rest, most of them at any
+time). The pusher is moved by its
+action integrated over the action duration (kept in the workspace), never by the network.
+Normalisation statistics of the inputs and motions are buffers, saved with the weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from osf_planner.propnet.encoder import EdgeEncoder, NodeEncoder
+from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pusher_box
+from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
+from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
+from osf_planner.propnet.rotations import quat_multiply, rotvec_to_quat
+
+FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 1
+OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of a metre
+
+
+class DynamicsFileError(RuntimeError):
+    """A dynamics model file that is missing, damaged or of another version."""
+
+
+@dataclass(frozen=True)
+class DynamicsConfig:
+    hidden: int = 128                   # appendix section 4
+    propagation_steps: int = 3          # appendix section 4
+    edge_margin: float = 0.03           # appendix section 4
+    action_duration: float = 50 / 240   # appendix section 8
+    pusher_radius: float = 0.01
+    pusher_height: float = 0.10
+    workspace: tuple[float, float, float, float] = (-0.4, 0.4, -0.4, 0.4)
+
+
+class PropNetDynamics(nn.Module):
+    def __init__(self, config: DynamicsConfig | None = None):
+        super().__init__()
+        self.config = c = config or DynamicsConfig()
+        self.node_encoder = NodeEncoder(NODE_FEATURES, c.hidden)
+        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden)
+        self.edge_propagator = EdgePropagator(c.hidden)
+        self.node_propagator = NodePropagator(c.hidden)
+        self.predictor = NodePredictor(c.hidden, MOTION_DIMS)
+        self.register_buffer("input_mean", torch.zeros(NODE_FEATURES))
+        self.register_buffer("input_std", torch.ones(NODE_FEATURES))
+        self.register_buffer("motion_mean", torch.zeros(MOTION_DIMS))
+        self.register_buffer("motion_std", torch.ones(MOTION_DIMS))
+        self._pusher_box = pusher_box(c.pusher_radius, c.pusher_height)
+
+    def set_normalisation(self, input_mean, input_std, motion_mean, motion_std) -> None:
+        """Per-dimension statistics of the training data (std floored so constants pass)."""
+        self.input_mean.copy_(torch.as_tensor(input_mean, dtype=torch.float32))
+        self.input_std.copy_(torch.as_tensor(input_std, dtype=torch.float32).clamp(min=1e-3))
+        self.motion_mean.copy_(torch.as_tensor(motion_mean, dtype=torch.float32))
+        self.motion_std.copy_(torch.as_tensor(motion_std, dtype=torch.float32).clamp(min=1e-5))
+
+    def features(self, poses, pusher, action, bbox_min, bbox_max) -> torch.Tensor:
+        return node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
+
+    def motion(self, poses, pusher, action, bbox_min, bbox_max) -> torch.Tensor:
+        """(B, N, 6) normalised motion of every object over one action."""
+        feats = self.features(poses, pusher, action, bbox_min, bbox_max)
+        b, m, _ = feats.shape
+        x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1)
+        adj = edges(feats, self.config.edge_margin)
+        bi, ri, si = torch.nonzero(adj, as_tuple=True)
+        receivers, senders = bi * m + ri, bi * m + si
+        positions = feats[..., :3].reshape(b * m, 3)
+        offsets = (positions[receivers] - positions[senders]) / OFFSET_SCALE
+        node_code = self.node_encoder(x)
+        edge_code = self.edge_encoder(x, offsets, receivers, senders)
+        effect = torch.zeros_like(node_code)
+        for _ in range(self.config.propagation_steps):
+            edge_effect = self.edge_propagator(edge_code, effect, receivers, senders)
+            effect = self.node_propagator(node_code, effect, edge_effect, receivers)
+        return self.predictor(effect).reshape(b, m, -1)[:, :-1]
+
+    def is_interacting(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
+        """(B, N) objects joined to the pusher by a path of edges no longer than the number
+        of propagation steps: the only ones a push can reach within one action."""
+        feats = self.features(poses, pusher, torch.zeros(poses.shape[0], 2), bbox_min,
+                              bbox_max)
+        adj = edges(feats, self.config.edge_margin).float()
+        reached = torch.zeros(adj.shape[:2])
+        reached[:, -1] = 1.0
+        for _ in range(self.config.propagation_steps):
+            reached = torch.clamp(reached + (adj @ reached[..., None])[..., 0], max=1.0)
+        return reached[:, :-1] > 0
+
+    def apply_motion(self, poses: torch.Tensor, motion: torch.Tensor,
+                     moving: torch.Tensor | None = None) -> torch.Tensor:
+        """Objects moved by normalised motions: position change, then rotation change. Objects
+        not ``moving`` (B, N) stay where they are."""
+        real = motion * self.motion_std + self.motion_mean
+        if moving is not None:
+            real = real * moving[..., None]
+        position = poses[..., :3] + real[..., :3]
+        quat = quat_multiply(rotvec_to_quat(real[..., 3:]), poses[..., 3:])
+        return torch.cat([position, quat / torch.linalg.norm(quat, dim=-1, keepdim=True)], -1)
+
+    def move_pusher(self, pusher: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x0, x1, y0, y1 = self.config.workspace
+        xy = pusher[..., :2] + action * self.config.action_duration
+        xy = torch.stack([xy[..., 0].clamp(x0, x1), xy[..., 1].clamp(y0, y1)], -1)
+        return torch.cat([xy, pusher[..., 2:]], -1)
+
+    def step(self, poses, pusher, action, bbox_min, bbox_max):
+        """One action: (B, N, 7) poses and (B, 3) pusher after ``action`` (B, 2)."""
+        motion = self.motion(poses, pusher, action, bbox_min, bbox_max)
+        moving = self.is_interacting(poses, pusher, bbox_min, bbox_max)
+        return self.apply_motion(poses, motion, moving), self.move_pusher(pusher, action)
+
+    def rollout(self, poses, pusher, actions, bbox_min, bbox_max):
+        """Poses (B, T, N, 7) and pusher positions (B, T, 3) after each of ``actions``
+        (B, T, 2), the model fed its own predictions."""
+        out_poses, out_pusher = [], []
+        for t in range(actions.shape[1]):
+            poses, pusher = self.step(poses, pusher, actions[:, t], bbox_min, bbox_max)
+            out_poses.append(poses)
+            out_pusher.append(pusher)
+        return torch.stack(out_poses, 1), torch.stack(out_pusher, 1)
+
+    # --- files -----------------------------------------------------------------------------
+    def save(self, path: str | Path, report: dict | None = None) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        torch.save({"format": FILE_FORMAT, "version": FILE_VERSION,
+                    "config": asdict(self.config), "state": self.state_dict(),
+                    "report": report or {}}, tmp)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> PropNetDynamics:
+        path = Path(path)
+        if not path.is_file():
+            raise DynamicsFileError(f"dynamics model file {path} does not exist; train it with "
+                                    f"train_dynamics")
+        try:
+            doc = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # torch raises many kinds on a damaged file
+            raise DynamicsFileError(f"dynamics model file {path} is corrupt ({err})") from None
+        if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
+            raise DynamicsFileError(f"{path} is not a dynamics model file")
+        if doc.get("version") != FILE_VERSION:
+            raise DynamicsFileError(f"{path} is version {doc.get('version')}; this code reads "
+                                    f"version {FILE_VERSION}: retrain")
+        config = doc["config"]
+        config["workspace"] = tuple(config["workspace"])
+        model = cls(DynamicsConfig(**config))
+        model.load_state_dict(doc["state"])
+        model.report = doc.get("report", {})
+        return model.eval()

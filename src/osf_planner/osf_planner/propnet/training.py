@@ -1,0 +1,190 @@
+"""Training the dynamics (appendix section 4): 3-step autoregressive rollouts, the loss the sum of
+the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best epoch kept.
+
+State errors are measured in the units of one action's typical motion (the training data's
+standard deviation of planar displacement for positions, of yaw change for rotations), so
+positions and orientations weigh alike. Resumable: a checkpoint after every epoch.
+Console script: ``train_dynamics --preset quick|full``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
+from osf_planner.propnet.model import DynamicsConfig, PropNetDynamics
+from osf_planner.propnet.rotations import rotation_between
+from osf_sim_bridge.scenes import SceneConfig
+from osf_sim_bridge.world import WorldConfig
+
+
+@dataclass(frozen=True)
+class TrainPreset:
+    name: str
+    trajectories: int           # generated push trajectories (appendix section 8 recipe)
+    steps: int                  # actions per trajectory (appendix: 50)
+    epochs: int
+    rollout: int = 3            # appendix section 4
+    batch: int = 32             # appendix section 4
+    learning_rate: float = 3e-4  # appendix section 4
+    validation: float = 0.1
+    model: DynamicsConfig = field(default_factory=DynamicsConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
+    world: WorldConfig = field(default_factory=WorldConfig)
+
+
+# quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
+# actions, too few in a small set, so its short trajectories start the pusher among the objects
+# (and settle for 1 s instead of 1000 steps); full follows the appendix.
+PRESETS = {
+    "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=10,
+                         scene=SceneConfig(pusher_range=0.12),
+                         world=WorldConfig(settle_steps=240)),
+    "full": TrainPreset("full", trajectories=1000, steps=50, epochs=30),
+}
+
+
+def data_dir(cache: Path, preset: TrainPreset, seed: int) -> Path:
+    name = f"{preset.name}_{preset.trajectories}x{preset.steps}_seed{seed}"
+    return Path(cache) / "push_data" / name
+
+
+def model_path(cache: Path, preset: str) -> Path:
+    return Path(cache) / "dynamics" / f"propnet.{preset}.pt"
+
+
+def state_error(model: PropNetDynamics, pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    """Per-element squared state error, in units of one action's typical motion."""
+    pos_scale = model.motion_std[:2].mean()
+    rot_scale = model.motion_std[5]
+    pos = (pred[..., :3] - true[..., :3]) / pos_scale
+    rot = rotation_between(pred[..., 3:], true[..., 3:]) / rot_scale
+    return torch.cat([pos, rot], -1) ** 2
+
+
+def rollout_loss(model: PropNetDynamics, w: Windows) -> torch.Tensor:
+    """Sum over the rollout's steps of the state MSE."""
+    poses, _ = model.rollout(w.poses[:, 0], w.pusher[:, 0], w.actions, w.bbox_min, w.bbox_max)
+    return sum(state_error(model, poses[:, k], w.poses[:, k + 1]).mean()
+               for k in range(w.actions.shape[1]))
+
+
+@torch.no_grad()
+def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
+    """Validation loss and the mean position error after the rollout (mm), beside not moving."""
+    model.eval()
+    loss, err, still, count = 0.0, 0.0, 0.0, 0
+    for s in range(0, len(w), batch):
+        part = w.subset(slice(s, s + batch))
+        poses, _ = model.rollout(part.poses[:, 0], part.pusher[:, 0], part.actions,
+                                 part.bbox_min, part.bbox_max)
+        k = len(part)
+        loss += float(rollout_loss(model, part)) * k
+        final = part.poses[:, -1, :, :3]
+        err += float(torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1).mean()) * k
+        still += float(torch.linalg.norm(part.poses[:, 0, :, :3] - final, dim=-1).mean()) * k
+        count += k
+    return {"loss": loss / count, "rollout_pos_err_mm": 1000 * err / count,
+            "no_motion_pos_err_mm": 1000 * still / count}
+
+
+def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
+        progress: bool = True) -> tuple[PropNetDynamics, dict]:
+    """Train on the trajectories in ``data``; the best epoch is saved at ``out``."""
+    t0 = time.perf_counter()
+    train_traj, val_traj = split(load_trajectories(data), preset.validation, seed)
+    torch.manual_seed(seed)
+    model = PropNetDynamics(preset.model)
+    model.set_normalisation(*normalisation(train_traj, preset.model.pusher_radius,
+                                           preset.model.pusher_height))
+    train, val = train_traj.windows(preset.rollout), val_traj.windows(preset.rollout)
+    optimiser = torch.optim.Adam(model.parameters(), lr=preset.learning_rate)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    checkpoint = out.with_suffix(".checkpoint.pt")
+    history, best, start = [], None, 0
+    if checkpoint.is_file():
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        if state.get("preset") == asdict(preset) and state.get("data") == str(data):
+            model.load_state_dict(state["model"])
+            optimiser.load_state_dict(state["optimiser"])
+            history, best, start = state["history"], state["best"], state["epoch"]
+            torch.set_rng_state(state["rng"])
+    rng = np.random.default_rng(seed + start)
+    bar = tqdm(total=preset.epochs, initial=start, desc="dynamics epochs", unit="epoch",
+               disable=not progress)
+    for epoch in range(start, preset.epochs):
+        model.train()
+        order = torch.as_tensor(rng.permutation(len(train)))
+        total = 0.0
+        for s in tqdm(range(0, len(order), preset.batch), desc=f"epoch {epoch + 1}",
+                      unit="batch", leave=False, disable=not progress):
+            loss = rollout_loss(model, train.subset(order[s:s + preset.batch]))
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss.detach()) * min(preset.batch, len(order) - s)
+        scores = evaluate(model, val)
+        scores.update(epoch=epoch + 1, train_loss=total / len(order))
+        history.append(scores)
+        if best is None or scores["loss"] < best["loss"]:
+            best = {**scores, "state": {k: v.clone() for k, v in model.state_dict().items()}}
+        torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                    "history": history, "best": best, "epoch": epoch + 1,
+                    "preset": asdict(preset), "data": str(data),
+                    "rng": torch.get_rng_state()}, checkpoint)
+        bar.set_postfix(val_mm=f"{scores['rollout_pos_err_mm']:.2f}")
+        bar.update(1)
+    bar.close()
+    model.load_state_dict(best["state"])
+    model.eval()
+    report = {k: v for k, v in best.items() if k != "state"}
+    report.update(preset=preset.name, seed=seed, train_windows=len(train),
+                  validation_windows=len(val), train_trajectories=len(train_traj),
+                  validation_trajectories=len(val_traj), history=history,
+                  seconds=time.perf_counter() - t0)
+    model.save(out, report)
+    return model, report
+
+
+def train_dynamics(preset: TrainPreset, cache: Path, seed: int = 0, progress: bool = True
+                   ) -> tuple[PropNetDynamics, dict]:
+    """Generate the push data if missing, then fit and save the model."""
+    from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
+
+    data = data_dir(cache, preset, seed)
+    generate_push_data(data, PushDataConfig(preset.trajectories, preset.steps, seed=seed,
+                                            world=preset.world, scene=preset.scene),
+                       progress=progress)
+    return fit(preset, data, model_path(cache, preset.name), seed, progress)
+
+
+def main(argv=None) -> int:
+    from osf_sim_bridge.shards import DatasetError, default_cache_dir
+
+    p = argparse.ArgumentParser(description="Train the PropNet dynamics on random pushes "
+                                "(generated if missing); resumable.")
+    p.add_argument("--preset", default="full", choices=sorted(PRESETS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cache", type=Path, default=None, help="default: $OSF_PUSH_CACHE")
+    args = p.parse_args(argv)
+    try:
+        _, report = train_dynamics(PRESETS[args.preset], args.cache or default_cache_dir(),
+                                   args.seed)
+    except (DatasetError, ValueError) as err:
+        print(f"train_dynamics: {err}", file=sys.stderr)
+        return 2
+    print(f"train_dynamics: 3-step rollout error {report['rollout_pos_err_mm']:.2f} mm "
+          f"(no motion: {report['no_motion_pos_err_mm']:.2f} mm) in {report['seconds']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""The pushing task (fixed, so results compare) and closed-loop episodes in the simulator.
+
+Start and goal scenes are drawn independently from the appendix's scene distribution (objects
+at x, y in [-0.15, 0.15], yaw U[0, 2pi]) and settled; an episode is 50 actions; its error is the
+mean over objects of the planar distance between final and goal positions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from osf_planner.planner import PushPlanner, position_errors
+from osf_sim_bridge.catalogue import object_spec
+from osf_sim_bridge.scenes import sample_scene
+from osf_sim_bridge.world import World
+
+TASK_OBJECTS = ("003_cracker_box", "006_mustard_bottle", "010_potted_meat_can")
+EPISODE_ACTIONS = 50
+
+
+def sample_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
+    """Settled goal poses (N, 7); leaves ``world`` reset to an independent settled start."""
+    rng = np.random.default_rng(seed)
+    specs = [object_spec(n, world.ycb_root) for n in names]
+    goal = sample_scene(rng, specs, pusher_radius=world.config.pusher_radius)
+    world.reset(list(names), goal.poses)
+    goal_poses = world.object_poses()
+    start = sample_scene(rng, specs, pusher_radius=world.config.pusher_radius)
+    world.reset(list(names), start.poses, start.pusher_xy)
+    return goal_poses
+
+
+@dataclass
+class EpisodeResult:
+    errors: np.ndarray       # (T + 1, N) planar distance to goal per object, before each action
+    actions: np.ndarray      # (T, 2) executed velocities
+    pusher: np.ndarray       # (T + 1, 3)
+    poses: np.ndarray        # (T + 1, N, 7)
+    goal: np.ndarray         # (N, 7)
+    plan_seconds: np.ndarray  # (T,)
+
+    @property
+    def initial_error(self) -> float:
+        return float(self.errors[0].mean())
+
+    @property
+    def final_error(self) -> float:
+        return float(self.errors[-1].mean())
+
+
+def run_episode(world: World, planner: PushPlanner, goal: np.ndarray,
+                actions: int = EPISODE_ACTIONS,
+                on_step: Callable[[int, float], None] | None = None) -> EpisodeResult:
+    """Closed loop on ground-truth state: replan from the world's state before every action."""
+    import time
+
+    planner.set_goal(goal)
+    lo, hi = world.bboxes()
+    poses, pusher, executed, secs = [world.object_poses()], [world.pusher_position()], [], []
+    for t in range(actions):
+        t0 = time.perf_counter()
+        v = planner.act(poses[-1], pusher[-1], lo, hi)
+        secs.append(time.perf_counter() - t0)
+        executed.append(world.step(v))
+        poses.append(world.object_poses())
+        pusher.append(world.pusher_position())
+        if on_step is not None:
+            on_step(t + 1, float(position_errors(poses[-1], goal).mean()))
+    errors = np.stack([position_errors(p, goal) for p in poses])
+    return EpisodeResult(errors, np.stack(executed), np.stack(pusher), np.stack(poses), goal,
+                         np.array(secs))

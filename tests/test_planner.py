@@ -1,0 +1,155 @@
+"""The planner's library: scene graph, PropNet dynamics, its training, MPPI, the push planner."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from osf_planner.mppi import MPPI, MPPIConfig, correlated_noise, samples_for
+from osf_planner.planner import PlanningError, PushPlanner, goal_cost
+from osf_planner.propnet.graph import edges, node_features, pusher_box
+from osf_planner.propnet.model import DynamicsConfig, DynamicsFileError, PropNetDynamics
+from osf_planner.propnet.rotations import quat_multiply, quat_to_rotvec, rotvec_to_quat
+from osf_planner.propnet.training import PRESETS, evaluate
+from osf_planner.task import run_episode, sample_task
+from osf_sim_bridge.world import World
+
+BOX = (torch.tensor([-0.05, -0.03, -0.04]), torch.tensor([0.05, 0.03, 0.04]))  # 10 x 6 x 8 cm
+
+
+def scene(xy, pusher_xy):
+    """One scene of boxes at ``xy`` (N, 2) with the pusher at ``pusher_xy``."""
+    n = len(xy)
+    poses = torch.zeros(1, n, 7)
+    poses[0, :, :2] = torch.tensor(xy, dtype=torch.float32)
+    poses[0, :, 2], poses[0, :, 6] = 0.04, 1.0
+    pusher = torch.tensor([[*pusher_xy, 0.002]], dtype=torch.float32)
+    lo, hi = BOX[0].expand(1, n, 3), BOX[1].expand(1, n, 3)
+    return poses, pusher, lo, hi
+
+
+def test_edges_join_near_nodes_only():
+    # Largest side 0.10 m: two boxes join below 0.10 + 0.03 apart; pusher (0.02 wide) below
+    # (0.10 + 0.02) / 2 + 0.03 = 0.09.
+    poses, pusher, lo, hi = scene([[0.0, 0.0], [0.12, 0.0], [0.0, 0.3]], [-0.08, 0.0])
+    feats = node_features(poses, pusher, torch.zeros(1, 2), lo, hi, pusher_box(0.01, 0.1))
+    assert feats.shape == (1, 4, 16) and feats[0, 3, 9] == 1 and feats[0, :3, 9].sum() == 0
+    adj = edges(feats)[0]
+    expected = torch.zeros(4, 4, dtype=torch.bool)
+    for i, j in [(0, 1), (0, 3)]:
+        expected[i, j] = expected[j, i] = True
+    assert torch.equal(adj, expected)
+
+
+def test_rotations_match_scipy():
+    rng = np.random.default_rng(0)
+    a, b = Rotation.random(5, random_state=1), Rotation.random(5, random_state=2)
+    got = quat_multiply(torch.tensor(a.as_quat()), torch.tensor(b.as_quat())).numpy()
+    assert np.allclose(Rotation.from_quat(got).as_matrix(), (a * b).as_matrix(), atol=1e-6)
+    v = rng.normal(0, 1, (5, 3))
+    q = rotvec_to_quat(torch.tensor(v)).numpy()
+    assert np.allclose(Rotation.from_quat(q).as_matrix(), Rotation.from_rotvec(v).as_matrix(),
+                       atol=1e-6)
+    assert np.allclose(quat_to_rotvec(torch.tensor(q)).numpy(), Rotation.from_quat(q).as_rotvec(),
+                       atol=1e-6)
+    assert torch.allclose(quat_to_rotvec(rotvec_to_quat(torch.zeros(2, 3))), torch.zeros(2, 3))
+
+
+def test_model_shapes_and_the_pusher_moves_by_its_action():
+    model = PropNetDynamics()
+    poses, pusher, lo, hi = scene([[0.0, 0.0], [0.12, 0.0], [0.0, 0.3]], [-0.08, 0.0])
+    b = 5
+    actions = torch.full((b, 4, 2), 0.1)
+    out, path = model.rollout(poses.expand(b, 3, 7), pusher.expand(b, 3), actions,
+                              lo.expand(b, 3, 3), hi.expand(b, 3, 3))
+    assert out.shape == (b, 4, 3, 7) and path.shape == (b, 4, 3)
+    assert torch.allclose(torch.linalg.norm(out[..., 3:], dim=-1), torch.ones(b, 4, 3))
+    expected = pusher[0, :2] + 0.1 * 50 / 240 * torch.arange(1, 5)[:, None]
+    assert torch.allclose(path[0, :, :2], expected)
+    # The workspace stops the pusher.
+    edge = model.move_pusher(torch.tensor([[0.399, 0.0, 0.0]]), torch.tensor([[0.3, 0.0]]))
+    assert float(edge[0, 0]) == pytest.approx(0.4)
+
+
+def test_model_files_round_trip_and_refuse_damage(tmp_path):
+    model = PropNetDynamics(DynamicsConfig(hidden=16))
+    model.set_normalisation(torch.rand(16), torch.rand(16) + 0.5, torch.rand(6), torch.rand(6))
+    path = tmp_path / "m.pt"
+    model.save(path, {"note": 1})
+    again = PropNetDynamics.load(path)
+    poses, pusher, lo, hi = scene([[0.0, 0.0]], [-0.06, 0.0])
+    a = torch.tensor([[0.2, 0.0]])
+    assert torch.equal(model.step(poses, pusher, a, lo, hi)[0], again.step(poses, pusher, a,
+                                                                           lo, hi)[0])
+    assert again.report == {"note": 1}
+    path.write_bytes(b"not a model")
+    with pytest.raises(DynamicsFileError, match="corrupt"):
+        PropNetDynamics.load(path)
+    with pytest.raises(DynamicsFileError, match="does not exist"):
+        PropNetDynamics.load(tmp_path / "missing.pt")
+
+
+def test_noise_has_the_configured_variance_and_correlation():
+    g = torch.Generator().manual_seed(0)
+    noise = correlated_noise(4000, 30, 2, 0.04, 0.5, g)
+    assert float(noise.var()) == pytest.approx(0.04, rel=0.05)
+    a, b = noise[:, 1:].reshape(-1), noise[:, :-1].reshape(-1)
+    assert float(torch.corrcoef(torch.stack([a, b]))[0, 1]) == pytest.approx(0.5, abs=0.03)
+    assert samples_for(3) == 800 and samples_for(2) == samples_for(4) == 400
+
+
+def test_mppi_drives_a_point_mass_to_its_goal():
+    goal, dt = torch.tensor([0.25, -0.15]), 0.2
+    mppi = MPPI(MPPIConfig(horizon=15, samples=300), seed=1)
+    x = torch.tensor([-0.1, 0.1])
+    dists = []
+    for _ in range(25):
+        def cost(actions, x=x):
+            path = x + torch.cumsum(actions, 1) * dt
+            dist = torch.linalg.norm(path - goal, dim=-1)
+            return dist.mean(1) + dist[:, -1]
+        plan = mppi.plan(cost)
+        assert plan.abs().max() <= 0.3
+        x = x + plan[0] * dt
+        mppi.shift()
+        dists.append(float(torch.linalg.norm(x - goal)))
+    # From 0.42 m away it arrives, then hovers within the sampling noise (sigma 0.2 m/s).
+    assert min(dists) < 0.015 and max(dists[-8:]) < 0.04, dists
+
+
+def test_goal_cost_prefers_reaching_the_goal():
+    goal = torch.tensor([[0.1, 0.0, 0.04, 0, 0, 0, 1.0]])
+    near = goal.expand(1, 3, 1, 7).clone()
+    far = near.clone()
+    far[..., 0] += 0.1
+    from osf_planner.planner import CostConfig
+    costs = goal_cost(torch.cat([near, far]), goal, CostConfig())
+    assert costs[0] == 0 and costs[1] == pytest.approx(0.2)
+
+
+def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(quick_dynamics):
+    model, report, cache = quick_dynamics
+    assert report["rollout_pos_err_mm"] < report["no_motion_pos_err_mm"], report
+    # The saved file is the best epoch: evaluating it again gives its validation figures.
+    from osf_planner.propnet.dataset import load_trajectories, split
+    from osf_planner.propnet.training import data_dir, model_path
+    _, val = split(load_trajectories(data_dir(cache, PRESETS["quick"], 0)), 0.1, 0)
+    again = evaluate(PropNetDynamics.load(model_path(cache, "quick")), val.windows(3))
+    assert again["rollout_pos_err_mm"] == pytest.approx(report["rollout_pos_err_mm"], rel=1e-4)
+
+
+def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
+    model, _, _ = quick_dynamics
+    with World() as world:
+        goal = sample_task(world, seed=4)
+        planner = PushPlanner(model, MPPIConfig(horizon=8, samples=64), seed=0)
+        result = run_episode(world, planner, goal, actions=3)
+    assert result.errors.shape == (4, 3) and result.actions.shape == (3, 2)
+    assert np.all(np.abs(result.actions) <= 0.3 + 1e-9) and np.all(np.isfinite(result.actions))
+    lo, hi = np.zeros((3, 3)), np.ones((3, 3))
+    bad = goal.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(PlanningError, match="object poses: NaN"):
+        planner.act(bad, np.zeros(3), lo, hi)
+    with pytest.raises(PlanningError, match="shape"):
+        planner.act(goal[:2], np.zeros(3), lo, hi)
