@@ -1,0 +1,132 @@
+"""The planner node over ROS, as its installed executable, with quick dynamics trained here."""
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from action_msgs.msg import GoalStatus
+from geometry_msgs.msg import TwistStamped
+from rclpy.action import ActionClient
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.action import PushToGoal
+from osf_interfaces.msg import SceneState
+from osf_interfaces.srv import ResetEpisode
+
+from ros_harness import NodeProcess, executable, spin_until
+
+
+@pytest.fixture
+def planner_command(quick_dynamics):
+    _, _, cache = quick_dynamics
+    return [executable("osf_planner", "planner"), "--ros-args",
+            "-p", f"model_path:={cache / 'dynamics' / 'propnet.quick.pt'}",
+            "-p", "samples:=64", "-p", "horizon:=8"]
+
+
+class Commands:
+    def __init__(self, node):
+        self.received = []
+        node.create_subscription(TwistStamped, "/pusher/cmd_vel",
+                                 lambda m: self.received.append((time.monotonic(), m)), 50)
+
+    def velocities(self):
+        return np.array([[m.twist.linear.x, m.twist.linear.y] for _, m in self.received])
+
+
+def wait_future(node, future, timeout, what):
+    spin_until(node, future.done, timeout, what)
+    return future.result()
+
+
+def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
+    context, domain_id = ros_context
+    node = rclpy.create_node("planner_test", context=context)
+    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+              "-p", "render_width:=64", "-p", "render_height:=48", "-p", "settle_steps:=240",
+              "-r", "/sim/ground_truth:=/osf/scene"]
+    commands = Commands(node)
+    reset = node.create_client(ResetEpisode, "/sim/reset_episode")
+    client = ActionClient(node, PushToGoal, "/osf/push_to_goal")
+    with NodeProcess(bridge, domain_id) as b, NodeProcess(planner_command, domain_id) as p:
+        try:
+            spin_until(node, lambda: reset.service_is_ready() and client.server_is_ready(),
+                       60.0, "the bridge's reset service and the planner's action")
+            start = conv.scene_to_arrays(wait_future(
+                node, reset.call_async(ResetEpisode.Request(seed=3)), 30, "the reset").scene)
+            goal = conv.SceneArrays(start.names, start.poses.copy(), start.bbox_min,
+                                    start.bbox_max, np.ones(3))
+            goal.poses[0, 0] += 0.05
+            feedback = []
+            handle = wait_future(node, client.send_goal_async(
+                PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=4),
+                feedback_callback=lambda m: feedback.append(m.feedback)), 30, "acceptance")
+            assert handle.accepted
+            answer = wait_future(node, handle.get_result_async(), 90, "the result")
+            assert answer.status == GoalStatus.STATUS_SUCCEEDED, answer.result.message
+            result = answer.result
+            assert result.success and result.steps == 4
+            assert list(result.object_names) == start.names
+            assert len(result.final_position_errors) == 3
+            assert abs(result.final_position_errors[1]) < 0.05  # objects are where they were
+            assert feedback and all(f.mean_position_error > 0 for f in feedback)
+            spin_until(node, lambda: len(commands.received) >= 5, 10, "the stop command")
+            v = commands.velocities()
+            assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
+            assert np.any(np.abs(v[:4]) > 0) and np.all(v[-1] == 0)  # pushed, then stopped
+
+            # Cancelling stops the pusher at once.
+            handle = wait_future(node, client.send_goal_async(
+                PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=200)), 30, "accept")
+            spin_until(node, lambda: len(commands.received) >= 8, 30, "pushing")
+            wait_future(node, handle.cancel_goal_async(), 30, "the cancel")
+            answer = wait_future(node, handle.get_result_async(), 30, "the cancelled result")
+            assert answer.status == GoalStatus.STATUS_CANCELED
+            spin_until(node, lambda: np.all(commands.velocities()[-1] == 0), 10, "a stop")
+            assert b.proc.poll() is None and p.proc.poll() is None
+        finally:
+            node.destroy_node()
+
+
+def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
+                                                                   planner_command):
+    context, domain_id = ros_context
+    node = rclpy.create_node("stale_test", context=context)
+    commands = Commands(node)
+    scene_pub = node.create_publisher(SceneState, "/osf/scene", 10)
+    goal_pub = node.create_publisher(SceneState, "/osf/goal", 10)
+    box = ("003_cracker_box", np.array([[0.0, 0.0, 0.105, 0, 0, 0, 1.0]]))
+    scene = conv.SceneArrays([box[0]], box[1], np.array([[-0.08, -0.03, -0.105]]),
+                             np.array([[0.08, 0.03, 0.105]]), np.ones(1),
+                             np.array([-0.15, 0.0, 0.002]), 0)
+    command = planner_command + ["-p", "scene_timeout:=0.5"]
+    with NodeProcess(command, domain_id) as p:
+        try:
+            spin_until(node, lambda: goal_pub.get_subscription_count() > 0
+                       and scene_pub.get_subscription_count() > 0, 60.0, "the planner")
+            bad = conv.SceneArrays(["024_bowl"], box[1], scene.bbox_min, scene.bbox_max,
+                                   np.ones(1))
+            scene_pub.publish(conv.arrays_to_scene(scene))
+            time.sleep(0.2)
+            goal_pub.publish(conv.arrays_to_scene(bad))     # not in the scene: refused
+            goal = conv.SceneArrays([box[0]], box[1] + [0.06, 0, 0, 0, 0, 0, 0],
+                                    scene.bbox_min, scene.bbox_max, np.ones(1))
+            time.sleep(0.3)
+            scene_pub.publish(conv.arrays_to_scene(scene))
+            goal_pub.publish(conv.arrays_to_scene(goal))
+            spin_until(node, lambda: len(commands.received) >= 1, 30, "a first command")
+            # No scene follows: within the timeout the pusher is told to stop.
+            spin_until(node, lambda: np.all(commands.velocities()[-1] == 0)
+                       and len(commands.received) >= 2, 5, "a stop command")
+            stop_time = commands.received[-1][0]
+            first_time = commands.received[0][0]
+            assert stop_time - first_time >= 0.4
+            v = commands.velocities()
+            assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
+            assert p.proc.poll() is None
+        finally:
+            node.destroy_node()
+        p.stop()
+        log = p.output()
+    assert "lacks the goal's objects 024_bowl" in log and "no fresh scene" in log, log
