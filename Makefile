@@ -16,9 +16,10 @@ test: setup
 lint: setup
 	@$(ENV) && ruff check .
 
+# One simulated closed-loop episode (bridge + planner processes, ground-truth state); the top
+# view goes to demo_top_view.png. Pass options with DEMO_ARGS="--seed 3".
 demo: setup
-	@echo "make demo: the closed-loop pushing demo arrives with the planner (issue 6: PropNet" \
-	  "dynamics + MPPI + planner node). Nothing runs yet; no fake demo is shown." >&2; exit 2
+	@$(ENV) && push_demo $(DEMO_ARGS)
 
 clean:
 	rm -rf build install log

@@ -68,12 +68,11 @@ class PropNetDynamics(nn.Module):
     def features(self, poses, pusher, action, bbox_min, bbox_max) -> torch.Tensor:
         return node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
 
-    def motion(self, poses, pusher, action, bbox_min, bbox_max) -> torch.Tensor:
-        """(B, N, 6) normalised motion of every object over one action."""
-        feats = self.features(poses, pusher, action, bbox_min, bbox_max)
+    def motion(self, feats: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+        """(B, N, 6) normalised motion of every object over one action, from the node
+        features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1)."""
         b, m, _ = feats.shape
         x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1)
-        adj = edges(feats, self.config.edge_margin)
         bi, ri, si = torch.nonzero(adj, as_tuple=True)
         receivers, senders = bi * m + ri, bi * m + si
         positions = feats[..., :3].reshape(b * m, 3)
@@ -86,40 +85,38 @@ class PropNetDynamics(nn.Module):
             effect = self.node_propagator(node_code, effect, edge_effect, receivers)
         return self.predictor(effect).reshape(b, m, -1)[:, :-1]
 
-    def is_interacting(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
+    def reached(self, adj: torch.Tensor) -> torch.Tensor:
         """(B, N) objects joined to the pusher by a path of edges no longer than the number
         of propagation steps: the only ones a push can reach within one action."""
-        feats = self.features(poses, pusher, torch.zeros(poses.shape[0], 2), bbox_min,
-                              bbox_max)
-        adj = edges(feats, self.config.edge_margin).float()
-        reached = torch.zeros(adj.shape[:2])
-        reached[:, -1] = 1.0
+        a = adj.float()
+        reach = torch.zeros(a.shape[:2])
+        reach[:, -1] = 1.0
         for _ in range(self.config.propagation_steps):
-            reached = torch.clamp(reached + (adj @ reached[..., None])[..., 0], max=1.0)
-        return reached[:, :-1] > 0
+            reach = torch.clamp(reach + (a @ reach[..., None])[..., 0], max=1.0)
+        return reach[:, :-1] > 0
 
-    def apply_motion(self, poses: torch.Tensor, motion: torch.Tensor,
-                     moving: torch.Tensor | None = None) -> torch.Tensor:
-        """Objects moved by normalised motions: position change, then rotation change. Objects
-        not ``moving`` (B, N) stay where they are."""
-        real = motion * self.motion_std + self.motion_mean
-        if moving is not None:
-            real = real * moving[..., None]
+    def step(self, poses, pusher, action, bbox_min, bbox_max):
+        """One action: (B, N, 7) poses and (B, 3) pusher after ``action`` (B, 2). Only the
+        scenes where the pusher reaches some object go through the network."""
+        feats = self.features(poses, pusher, action, bbox_min, bbox_max)
+        adj = edges(feats, self.config.edge_margin)
+        moving = self.reached(adj)
+        active = torch.nonzero(moving.any(1)).squeeze(1)
+        real = torch.zeros(*poses.shape[:2], MOTION_DIMS)
+        if active.numel():
+            motion = self.motion(feats[active], adj[active])
+            real = real.index_copy(0, active, motion * self.motion_std + self.motion_mean)
+        real = real * moving[..., None]
         position = poses[..., :3] + real[..., :3]
         quat = quat_multiply(rotvec_to_quat(real[..., 3:]), poses[..., 3:])
-        return torch.cat([position, quat / torch.linalg.norm(quat, dim=-1, keepdim=True)], -1)
+        quat = quat / torch.linalg.norm(quat, dim=-1, keepdim=True)
+        return torch.cat([position, quat], -1), self.move_pusher(pusher, action)
 
     def move_pusher(self, pusher: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         x0, x1, y0, y1 = self.config.workspace
         xy = pusher[..., :2] + action * self.config.action_duration
         xy = torch.stack([xy[..., 0].clamp(x0, x1), xy[..., 1].clamp(y0, y1)], -1)
         return torch.cat([xy, pusher[..., 2:]], -1)
-
-    def step(self, poses, pusher, action, bbox_min, bbox_max):
-        """One action: (B, N, 7) poses and (B, 3) pusher after ``action`` (B, 2)."""
-        motion = self.motion(poses, pusher, action, bbox_min, bbox_max)
-        moving = self.is_interacting(poses, pusher, bbox_min, bbox_max)
-        return self.apply_motion(poses, motion, moving), self.move_pusher(pusher, action)
 
     def rollout(self, poses, pusher, actions, bbox_min, bbox_max):
         """Poses (B, T, N, 7) and pusher positions (B, T, 3) after each of ``actions``
