@@ -13,6 +13,7 @@
     action_limit: 0.3         # m/s per axis
     final_weight: 1.0
     orientation_weight: 0.0   # m of cost per rad
+    approach_weight: 0.3      # m of cost per m from the pusher to the push spot
     open_loop_iterations: 10
     seed: 0
     scene_timeout: 1.0        # s without a fresh scene -> stop the pusher

@@ -104,14 +104,20 @@ def run(args) -> int:
     model = _dynamics(default_cache_dir())
     goal_poses = _goal(args.seed, names)
     env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id)}
-    procs = [
-        subprocess.Popen([_executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-                          "-p", "render_width:=64", "-p", "render_height:=48",
-                          "-p", f"objects:={names}", "-r", "/sim/ground_truth:=/osf/scene"],
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT),
-        subprocess.Popen([_executable("osf_planner", "planner"), "--ros-args",
-                          "-p", f"model_path:={model}", "-p", f"seed:={args.seed}"],
-                         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)]
+    logs = Path(args.logs)
+    logs.mkdir(parents=True, exist_ok=True)
+    commands = {
+        "bridge": [_executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+                   "-p", "render_width:=64", "-p", "render_height:=48",
+                   "-p", f"objects:={names}", "-r", "/sim/ground_truth:=/osf/scene"],
+        "planner": [_executable("osf_planner", "planner"), "--ros-args",
+                    "-p", f"model_path:={model}", "-p", f"seed:={args.seed}"]}
+    procs = []
+    for name, command in commands.items():
+        with open(logs / f"{name}.log", "w") as log:
+            procs.append(subprocess.Popen(command, env=env, stdout=log,
+                                          stderr=subprocess.STDOUT))
+    print(f"push_demo: node logs in {logs}/")
     rclpy.init(domain_id=args.domain_id)
     node = Node("push_demo")
     try:
@@ -125,7 +131,7 @@ def run(args) -> int:
         while not (reset.service_is_ready() and action.server_is_ready()):
             rclpy.spin_once(node, timeout_sec=0.1)
             if any(p.poll() is not None for p in procs) or time.monotonic() - t_wait > 60:
-                raise RuntimeError("the bridge or the planner did not come up")
+                raise RuntimeError(f"the bridge or the planner did not come up (see {logs}/)")
         future = reset.call_async(ResetEpisode.Request(seed=args.seed, object_names=names))
         rclpy.spin_until_future_complete(node, future, timeout_sec=60)
         start = conv.scene_to_arrays(future.result().scene)
@@ -147,9 +153,13 @@ def run(args) -> int:
                                       feedback_callback=feedback)
         rclpy.spin_until_future_complete(node, send, timeout_sec=30)
         result_future = send.result().get_result_async()
-        rclpy.spin_until_future_complete(node, result_future, timeout_sec=args.timeout)
-        if not result_future.done():
-            raise RuntimeError(f"the episode did not end within {args.timeout} s")
+        deadline = time.monotonic() + args.timeout
+        while not result_future.done():
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if any(p.poll() is not None for p in procs):
+                raise RuntimeError(f"a node stopped during the episode (see {logs}/)")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the episode did not end within {args.timeout} s")
         result = result_future.result().result
         final = np.asarray(result.final_position_errors)
         print(f"push_demo: {result.steps} actions in {time.monotonic() - t0:.0f} s; final mean "
@@ -158,6 +168,8 @@ def run(args) -> int:
             rclpy.spin_once(node, timeout_sec=0.05)
         last = conv.scene_to_arrays(scenes[-1])
         final_xy = last.poses[[last.names.index(n) for n in names], :2]
+        print("push_demo: final positions " + ", ".join(
+            f"{n} ({x:.3f}, {y:.3f})" for n, (x, y) in zip(names, final_xy, strict=True)))
         top_view(Path(args.plot), names, start.poses[:, :2], goal_poses[:, :2], final_xy,
                  np.array(pusher_path))
         print(f"push_demo: top view written to {args.plot}")
@@ -186,6 +198,7 @@ def main(argv=None) -> int:
     p.add_argument("--plot", default="demo_top_view.png")
     p.add_argument("--domain-id", type=int, default=42)
     p.add_argument("--timeout", type=float, default=600.0)
+    p.add_argument("--logs", default="push_demo_logs", help="folder for the nodes' logs")
     args = p.parse_args(argv)
     try:
         return run(args)

@@ -3,6 +3,10 @@
 The cost of a rolled-out sequence is the mean planar distance of the objects to their goal
 positions, averaged over the horizon (so plans that get there sooner win) plus the same at the
 horizon's end, and optionally the objects' rotation angle to their goal orientation, weighted.
+An approach term (ours) adds the pusher's distance to the spot behind the object farthest from
+its goal, on the side away from the goal: from a pusher that starts far off, almost no sampled
+plan touches an object within the horizon, every plan then costs the same and MPPI's weighted
+mean goes nowhere.
 """
 
 from __future__ import annotations
@@ -21,14 +25,28 @@ from osf_planner.propnet.rotations import rotation_between
 class CostConfig:
     final_weight: float = 1.0         # weight of the horizon's end beside the horizon's mean
     orientation_weight: float = 0.0   # metres of cost per radian of rotation error
+    approach_weight: float = 0.3      # metres of cost per metre from the pusher to the push spot
+    approach_gap: float = 0.01        # the push spot's clearance behind the object, metres
+
+
+@dataclass(frozen=True)
+class PushTarget:
+    """Which object the approach term steers to, and from where to push it."""
+
+    index: int
+    direction: torch.Tensor   # (2,) unit, toward the object's goal
+    offset: float             # from the object's centre back to the push spot, metres
 
 
 class PlanningError(RuntimeError):
     """A scene or goal the planner cannot use; the text says why."""
 
 
-def goal_cost(poses: torch.Tensor, goal: torch.Tensor, config: CostConfig) -> torch.Tensor:
-    """(S,) cost of rolled-out poses (S, H, N, 7) against goal poses (N, 7)."""
+def goal_cost(poses: torch.Tensor, goal: torch.Tensor, config: CostConfig,
+              pusher: torch.Tensor | None = None, target: PushTarget | None = None
+              ) -> torch.Tensor:
+    """(S,) cost of rolled-out poses (S, H, N, 7) against goal poses (N, 7), with the pusher's
+    path (S, H, 3) for the approach term."""
     dist = torch.linalg.norm(poses[..., :2] - goal[:, :2], dim=-1).mean(-1)       # (S, H)
     cost = dist.mean(-1) + config.final_weight * dist[:, -1]
     if config.orientation_weight > 0:
@@ -36,7 +54,21 @@ def goal_cost(poses: torch.Tensor, goal: torch.Tensor, config: CostConfig) -> to
             poses[..., 3:])), dim=-1).mean(-1)
         cost = cost + config.orientation_weight * (angle.mean(-1) + config.final_weight
                                                    * angle[:, -1])
+    if pusher is not None and target is not None and config.approach_weight > 0:
+        spot = poses[..., target.index, :2] - target.direction * target.offset   # (S, H, 2)
+        gap = torch.linalg.norm(pusher[..., :2] - spot, dim=-1)
+        cost = cost + config.approach_weight * gap.mean(-1)
     return cost
+
+
+def push_target(poses: torch.Tensor, goal: torch.Tensor, bbox_min: torch.Tensor,
+                bbox_max: torch.Tensor, pusher_radius: float, gap: float) -> PushTarget:
+    """The object farthest from its goal, pushed from its far side."""
+    delta = goal[:, :2] - poses[:, :2]
+    k = int(torch.argmax(torch.linalg.norm(delta, dim=-1)))
+    direction = delta[k] / torch.linalg.norm(delta[k]).clamp(min=1e-9)
+    half = float((bbox_max[k, :2] - bbox_min[k, :2]).max()) / 2
+    return PushTarget(k, direction, half + pusher_radius + gap)
 
 
 def position_errors(poses: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -80,10 +112,14 @@ class PushPlanner:
         lo, hi = _checked("bbox_min", bbox_min, (n, 3)), _checked("bbox_max", bbox_max, (n, 3))
         s = self.mppi.config.samples
 
+        target = push_target(poses, self.goal, lo, hi, self.dynamics.config.pusher_radius,
+                             self.cost.approach_gap)
+
         def rollout_cost(actions: torch.Tensor) -> torch.Tensor:
-            predicted, _ = self.dynamics.rollout(poses.expand(s, n, 7), pusher.expand(s, 3),
-                                                 actions, lo.expand(s, n, 3), hi.expand(s, n, 3))
-            return goal_cost(predicted, self.goal, self.cost)
+            predicted, path = self.dynamics.rollout(poses.expand(s, n, 7), pusher.expand(s, 3),
+                                                    actions, lo.expand(s, n, 3),
+                                                    hi.expand(s, n, 3))
+            return goal_cost(predicted, self.goal, self.cost, path, target)
 
         self.plan = self.mppi.plan(rollout_cost)
         limit = self.mppi.config.action_limit

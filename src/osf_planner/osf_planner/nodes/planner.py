@@ -74,7 +74,8 @@ class Planner(Node):
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=self._group)
         self.get_logger().info(f"{self.mode} planner with {self.model_path}: horizon "
-                               f"{self.mppi.horizon}, samples {self.mppi.samples or 'auto'}")
+                               f"{self.mppi.horizon}, samples "
+                               f"{'auto' if self.mppi_samples_auto else self.mppi.samples}")
 
     def _read_parameters(self) -> None:
         def declare(name, default, description):
@@ -105,7 +106,10 @@ class Planner(Node):
         self.cost = CostConfig(
             final_weight=float(declare("final_weight", 1.0, "weight of the horizon's end")),
             orientation_weight=float(declare("orientation_weight", 0.0, "cost in metres per "
-                                             "radian of orientation error")))
+                                             "radian of orientation error")),
+            approach_weight=float(declare("approach_weight", 0.3, "cost in metres per metre "
+                                          "from the pusher to the spot behind the object "
+                                          "farthest from its goal")))
         self.open_loop_iterations = int(declare("open_loop_iterations", 10, "open loop: MPPI "
                                                 "iterations on the first scene"))
         self.seed = int(declare("seed", 0, "MPPI seed"))
