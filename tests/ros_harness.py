@@ -106,6 +106,28 @@ def spin_until(node: Node, predicate, timeout: float, what: str) -> None:
         executor.shutdown()
 
 
+def call_service(node: Node, client, request, timeout: float = 30.0,
+                 attempt: float = 5.0):
+    """The answer to ``request``, sent again when none comes within ``attempt`` seconds.
+
+    A DDS service can drop a reply when its reply writer has not yet matched the client's
+    reply reader although the request got through (a known discovery race, e.g.
+    ros2/rmw_connextdds#132); a second request after discovery has settled is answered."""
+    spin_until(node, client.service_is_ready, timeout, f"the service {client.srv_name}")
+    deadline = time.monotonic() + timeout
+    while True:
+        future = client.call_async(request)
+        try:
+            spin_until(node, future.done, min(attempt, max(0.1, deadline - time.monotonic())),
+                       f"the answer of {client.srv_name}")
+            return future.result()
+        except TimeoutError:
+            client.remove_pending_request(future)
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for the answer "
+                                   f"of {client.srv_name}") from None
+
+
 def wait_for_message(node: Node, msg_type, topic: str, timeout: float = 20.0, qos=10):
     """The first message that arrives on ``topic``."""
     received = []

@@ -11,6 +11,7 @@ from osf_interfaces.action import PushToGoal
 import ros_samples as samples
 from ros_harness import (
     NodeProcess,
+    call_service,
     message_differences,
     python_script,
     spin_until,
@@ -45,10 +46,8 @@ def test_every_message_type_arrives_field_by_field(peer_node):
 def test_every_service_round_trips(peer_node):
     for name, (srv_type, make_request, make_response) in samples.SERVICES.items():
         client = peer_node.create_client(srv_type, name)
-        spin_until(peer_node, client.service_is_ready, 30, f"service {name}")
-        future = client.call_async(make_request())
-        spin_until(peer_node, future.done, 30, f"the answer of {name}")
-        assert message_differences(make_response(), future.result()) == [], name
+        answer = call_service(peer_node, client, make_request())
+        assert message_differences(make_response(), answer) == [], name
 
 
 def test_action_goal_feedback_result_round_trip(peer_node):

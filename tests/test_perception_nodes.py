@@ -10,7 +10,7 @@ from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import SetGoalFromImage
 
-from ros_harness import REPO, NodeProcess, executable, spin_until
+from ros_harness import REPO, NodeProcess, call_service, executable, spin_until
 
 NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
 
@@ -33,11 +33,9 @@ class Latest:
         return self.msgs[topic]
 
 
-def call(node, client, request, timeout=120.0):
-    spin_until(node, client.service_is_ready, 30.0, f"the service {client.srv_name}")
-    future = client.call_async(request)
-    spin_until(node, future.done, timeout, f"the answer of {client.srv_name}")
-    return future.result()
+def call(node, client, request, timeout=180.0):
+    # An answer takes one pose search (seconds), so a lost reply is asked again after 60 s.
+    return call_service(node, client, request, timeout, attempt=60.0)
 
 
 def position_errors(scene: SceneState, truth: SceneState) -> dict[str, float]:

@@ -14,7 +14,7 @@ from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import SceneState
 from osf_interfaces.srv import ResetEpisode
 
-from ros_harness import NodeProcess, executable, spin_until
+from ros_harness import NodeProcess, call_service, executable, spin_until
 
 
 @pytest.fixture
@@ -53,8 +53,8 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
         try:
             spin_until(node, lambda: reset.service_is_ready() and client.server_is_ready(),
                        60.0, "the bridge's reset service and the planner's action")
-            start = conv.scene_to_arrays(wait_future(
-                node, reset.call_async(ResetEpisode.Request(seed=3)), 30, "the reset").scene)
+            start = conv.scene_to_arrays(call_service(node, reset,
+                                                      ResetEpisode.Request(seed=3)).scene)
             goal = conv.SceneArrays(start.names, start.poses.copy(), start.bbox_min,
                                     start.bbox_max, np.ones(3))
             goal.poses[0, 0] += 0.05
@@ -115,13 +115,15 @@ def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
             time.sleep(0.3)
             scene_pub.publish(conv.arrays_to_scene(scene))
             goal_pub.publish(conv.arrays_to_scene(goal))
-            spin_until(node, lambda: len(commands.received) >= 1, 30, "a first command")
+            # (The refused goal, and a goal that comes before its scene, send stop commands.)
+            def pushes():
+                return [t for t, m in commands.received if m.twist.linear.x != 0
+                        or m.twist.linear.y != 0]
+            spin_until(node, lambda: pushes(), 30, "a push command")
             # No scene follows: within the timeout the pusher is told to stop.
-            spin_until(node, lambda: np.all(commands.velocities()[-1] == 0)
-                       and len(commands.received) >= 2, 5, "a stop command")
-            stop_time = commands.received[-1][0]
-            first_time = commands.received[0][0]
-            assert stop_time - first_time >= 0.4
+            spin_until(node, lambda: commands.received[-1][0] > pushes()[-1]
+                       and np.all(commands.velocities()[-1] == 0), 5, "a stop command")
+            assert commands.received[-1][0] - pushes()[-1] >= 0.4
             v = commands.velocities()
             assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
             assert p.proc.poll() is None

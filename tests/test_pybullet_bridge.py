@@ -13,7 +13,7 @@ from osf_interfaces import conversions as conv
 from osf_interfaces.msg import MaskLabels, SceneState
 from osf_interfaces.srv import ResetEpisode
 
-from ros_harness import REPO, NodeProcess, executable, spin_until
+from ros_harness import REPO, NodeProcess, call_service, executable, spin_until
 
 CAMERAS = ("cam0", "cam1", "cam2")
 
@@ -54,10 +54,8 @@ class Listener:
         return stamp.sec, stamp.nanosec
 
     def reset(self, seed, names, timeout=30.0):
-        spin_until(self.node, self.reset_client.service_is_ready, timeout, "the reset service")
-        future = self.reset_client.call_async(ResetEpisode.Request(seed=seed, object_names=names))
-        spin_until(self.node, future.done, timeout, "the reset answer")
-        return future.result()
+        return call_service(self.node, self.reset_client,
+                            ResetEpisode.Request(seed=seed, object_names=names), timeout)
 
     def push(self, vx, vy, wz=0.0):
         msg = TwistStamped()
