@@ -41,6 +41,7 @@ class DynamicsConfig:
     pusher_radius: float = 0.01
     pusher_height: float = 0.10
     workspace: tuple[float, float, float, float] = (-0.4, 0.4, -0.4, 0.4)
+    skip_unreached: bool = True         # scenes where the pusher reaches nothing skip the net
 
 
 class PropNetDynamics(nn.Module):
@@ -101,7 +102,10 @@ class PropNetDynamics(nn.Module):
         feats = self.features(poses, pusher, action, bbox_min, bbox_max)
         adj = edges(feats, self.config.edge_margin)
         moving = self.reached(adj)
-        active = torch.nonzero(moving.any(1)).squeeze(1)
+        if self.config.skip_unreached:
+            active = torch.nonzero(moving.any(1)).squeeze(1)
+        else:
+            active = torch.arange(poses.shape[0])
         real = torch.zeros(*poses.shape[:2], MOTION_DIMS)
         if active.numel():
             motion = self.motion(feats[active], adj[active])

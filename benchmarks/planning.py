@@ -1,0 +1,143 @@
+"""Planning: the PropNet dynamics' held-out rollouts, MPPI's replanning time, closed-loop pushing.
+
+1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on the held-out
+   trajectories of the preset's data, beside `no_motion_pos_err_mm` (predicting no motion) on
+   the same windows (target: at most a quarter of it).
+2. `replan_s_median`: one MPPI replan, 800 samples x horizon 30, 3 objects, from the start scenes
+   of the first trials; the peer is the same replan with every sampled scene through the network
+   (`skip_unreached` off), timed in the same run.
+3. `closed_loop_gt`: the fixed task (osf_planner.task) over --trials seeded trials on ground-truth
+   state in the simulator, 50 actions each: final and initial mean position error, mean and
+   standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m).
+Every trial's record is saved under the cache, so an interrupted run resumes.
+Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--trials 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import statistics
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from osf_planner.mppi import MPPIConfig
+from osf_planner.planner import CostConfig, PushPlanner
+from osf_planner.propnet.dataset import load_trajectories, split
+from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
+from osf_planner.propnet.training import PRESETS, data_dir, evaluate, model_path, train_dynamics
+from osf_planner.task import EPISODE_ACTIONS, run_episode, sample_task
+from osf_sim_bridge.shards import default_cache_dir
+from osf_sim_bridge.world import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_results  # noqa: E402
+
+
+def standard_error(a: np.ndarray) -> float:
+    return float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
+
+
+def replan_seconds(model: PropNetDynamics, scenes, config: MPPIConfig, repeats: int) -> list:
+    times = []
+    for poses, pusher, lo, hi, goal in scenes:
+        planner = PushPlanner(model, config, CostConfig(), seed=0)
+        planner.set_goal(goal)
+        planner.act(poses, pusher, lo, hi)  # warm-up
+        for _ in range(repeats):
+            t = time.perf_counter()
+            planner.act(poses, pusher, lo, hi)
+            times.append(time.perf_counter() - t)
+    return times
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default="full", choices=sorted(PRESETS))
+    parser.add_argument("--trials", type=int, default=30)
+    parser.add_argument("--actions", type=int, default=EPISODE_ACTIONS)
+    parser.add_argument("--replan-scenes", type=int, default=5)
+    args = parser.parse_args()
+    cache = default_cache_dir()
+    preset = PRESETS[args.preset]
+    try:
+        model = PropNetDynamics.load(model_path(cache, preset.name))
+    except DynamicsFileError:
+        model, _ = train_dynamics(preset, cache)
+
+    # 1. Held-out rollouts.
+    _, val = split(load_trajectories(data_dir(cache, preset, 0)), preset.validation, 0)
+    held_out = evaluate(model, val.windows(preset.rollout))
+
+    mppi, cost = MPPIConfig(), CostConfig()
+    settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),
+                "cost": asdict(cost), "model": model_path(cache, preset.name).stat().st_mtime}
+    key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    store = cache / "benchmarks" / "planning" / key
+    store.mkdir(parents=True, exist_ok=True)
+
+    # 2. Replanning time, ours and the peer, on the first trials' start scenes.
+    scenes = []
+    with World() as world:
+        for seed in range(args.replan_scenes):
+            goal = sample_task(world, seed)
+            lo, hi = world.bboxes()
+            scenes.append((world.object_poses(), world.pusher_position(), lo, hi, goal))
+    ours = replan_seconds(model, scenes, mppi, 3)
+    dense = PropNetDynamics(replace(model.config, skip_unreached=False))
+    dense.load_state_dict(model.state_dict())
+    peer = replan_seconds(dense.eval(), scenes, mppi, 3)
+
+    # 3. Closed loop on ground truth.
+    records = []
+    with World() as world:
+        for seed in tqdm(range(args.trials), desc="closed-loop trials", unit="trial"):
+            path = store / f"trial_{seed:03d}.json"
+            if path.exists():
+                records.append(json.loads(path.read_text()))
+                continue
+            goal = sample_task(world, seed)
+            result = run_episode(world, PushPlanner(model, mppi, cost, seed=seed), goal,
+                                 args.actions)
+            record = {"seed": seed, "initial": result.initial_error, "final": result.final_error,
+                      "errors": result.errors.mean(1).tolist(),
+                      "plan_s_median": float(np.median(result.plan_seconds))}
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(record))
+            tmp.replace(path)
+            records.append(record)
+    final = np.array([r["final"] for r in records])
+    initial = np.array([r["initial"] for r in records])
+    figures = {
+        "rollout3_pos_err_mm": held_out["rollout_pos_err_mm"],
+        "no_motion_pos_err_mm": held_out["no_motion_pos_err_mm"],
+        "rollout3_over_no_motion": held_out["rollout_pos_err_mm"]
+        / held_out["no_motion_pos_err_mm"],
+        "replan_s_median": statistics.median(ours),
+        "peer_dense_replan_s_median": statistics.median(peer),
+        "speed_ratio_vs_dense": statistics.median(peer) / statistics.median(ours),
+        "closed_loop_gt": {"trials": len(records),
+                           "final_pos_err_m_mean": float(final.mean()),
+                           "final_pos_err_m_se": standard_error(final),
+                           "initial_pos_err_m_mean": float(initial.mean()),
+                           "initial_pos_err_m_se": standard_error(initial),
+                           "plan_s_median": float(np.median([r["plan_s_median"]
+                                                             for r in records]))},
+    }
+    write_results("planning", figures, notes={
+        "targets": {"rollout3_pos_err_mm": "<= no_motion_pos_err_mm / 4",
+                    "replan_s_median": "<= 1.0", "closed_loop_gt.final_pos_err_m_mean": "<= 0.03"},
+        "paper": "0.078 +- 0.0056 m final error with perception in the loop (30 trials)",
+        "preset": preset.name, "validation_windows": len(val.windows(preset.rollout)),
+        "settings": settings, "records": str(store)})
+
+
+if __name__ == "__main__":
+    main()
