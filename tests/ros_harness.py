@@ -128,6 +128,22 @@ def call_service(node: Node, client, request, timeout: float = 30.0,
                                    f"of {client.srv_name}") from None
 
 
+def action_result(node: Node, handle, timeout: float = 60.0, attempt: float = 5.0):
+    """The result of an accepted action goal, asked again when a reply is lost: the result
+    is a service under the hood, with the same discovery race as ``call_service``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        future = handle.get_result_async()
+        try:
+            spin_until(node, future.done, min(attempt, max(0.1, deadline - time.monotonic())),
+                       "the action's result")
+            return future.result()
+        except TimeoutError:
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for the action's "
+                                   "result") from None
+
+
 def wait_for_message(node: Node, msg_type, topic: str, timeout: float = 20.0, qos=10):
     """The first message that arrives on ``topic``."""
     received = []

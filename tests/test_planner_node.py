@@ -14,7 +14,7 @@ from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import SceneState
 from osf_interfaces.srv import ResetEpisode
 
-from ros_harness import NodeProcess, call_service, executable, spin_until
+from ros_harness import NodeProcess, action_result, call_service, executable, spin_until
 
 
 @pytest.fixture
@@ -63,7 +63,7 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
                 PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=4),
                 feedback_callback=lambda m: feedback.append(m.feedback)), 30, "acceptance")
             assert handle.accepted
-            answer = wait_future(node, handle.get_result_async(), 90, "the result")
+            answer = action_result(node, handle, 90)
             assert answer.status == GoalStatus.STATUS_SUCCEEDED, answer.result.message
             result = answer.result
             assert result.success and result.steps == 4
@@ -81,10 +81,14 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
                 PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=200)), 30, "accept")
             spin_until(node, lambda: len(commands.received) >= 8, 30, "pushing")
             wait_future(node, handle.cancel_goal_async(), 30, "the cancel")
-            answer = wait_future(node, handle.get_result_async(), 30, "the cancelled result")
+            answer = action_result(node, handle, 30)
             assert answer.status == GoalStatus.STATUS_CANCELED
             spin_until(node, lambda: np.all(commands.velocities()[-1] == 0), 10, "a stop")
             assert b.proc.poll() is None and p.proc.poll() is None
+        except Exception:
+            p.stop()
+            print("planner log:\n" + p.output())
+            raise
         finally:
             node.destroy_node()
 

@@ -89,6 +89,7 @@ def _executable(package: str, name: str) -> str:
 
 def run(args) -> int:
     import rclpy
+    from action_msgs.msg import GoalStatus
     from geometry_msgs.msg import PointStamped
     from rclpy.action import ActionClient
     from rclpy.node import Node
@@ -152,14 +153,23 @@ def run(args) -> int:
                                                       max_steps=args.actions),
                                       feedback_callback=feedback)
         rclpy.spin_until_future_complete(node, send, timeout_sec=30)
-        result_future = send.result().get_result_async()
+        handle = send.result()
         deadline = time.monotonic() + args.timeout
-        while not result_future.done():
+        while handle.status not in (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED,
+                                    GoalStatus.STATUS_CANCELED):
             rclpy.spin_once(node, timeout_sec=0.1)
             if any(p.poll() is not None for p in procs):
                 raise RuntimeError(f"a node stopped during the episode (see {logs}/)")
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the episode did not end within {args.timeout} s")
+        # The result is a service reply, which DDS can drop while discovery settles: ask again.
+        for _ in range(10):
+            result_future = handle.get_result_async()
+            rclpy.spin_until_future_complete(node, result_future, timeout_sec=3.0)
+            if result_future.done():
+                break
+        else:
+            raise RuntimeError("the planner never answered the result request")
         result = result_future.result().result
         final = np.asarray(result.final_position_errors)
         print(f"push_demo: {result.steps} actions in {time.monotonic() - t0:.0f} s; final mean "
