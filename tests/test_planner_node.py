@@ -74,7 +74,7 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             spin_until(node, lambda: len(commands.received) >= 5, 10, "the stop command")
             v = commands.velocities()
             assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
-            assert np.any(np.abs(v[:4]) > 0) and np.all(v[-1] == 0)  # pushed, then stopped
+            assert np.any(np.abs(v) > 0) and np.all(v[-1] == 0)  # pushed, then stopped
 
             # Cancelling stops the pusher at once.
             handle = wait_future(node, client.send_goal_async(

@@ -63,6 +63,7 @@ class Planner(Node):
         self.episode: Episode | None = None
         self._lock = threading.RLock()
         self._stopped_for_staleness = False
+        self._last_stop = -math.inf
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
                                  callback_group=self._group)
@@ -157,11 +158,16 @@ class Planner(Node):
         with self._lock:
             if self.episode is None or self.episode.done.is_set():
                 return
-            if time.monotonic() - self.scene_time > self.scene_timeout:
+            now = time.monotonic()
+            if now - self.scene_time > self.scene_timeout:
                 if not self._stopped_for_staleness:
                     self.get_logger().warning(f"no fresh scene for {self.scene_timeout} s: "
                                               "stopping the pusher")
                     self._stopped_for_staleness = True
+                # Repeated while stale: a lock-step world answers each with a fresh scene,
+                # and one stop may be lost while the topic is still being discovered.
+                if now - self._last_stop >= self.scene_timeout:
+                    self._last_stop = now
                     self.stop_pusher()
 
     def _matched(self, scene: conv.SceneArrays, goal: conv.SceneArrays):
