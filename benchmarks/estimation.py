@@ -2,7 +2,10 @@
 
 Per scene (seed fixed by its index): 3 objects placed by the appendix's scene sampler, 3 cameras
 (calib/sim_default.yaml at 128x128), a random distant light. Then
-1. the initial estimate from masks in every view (INITIAL_MASKS, 500 x 10, IoU);
+1. the initial estimate from masks in every view: the appendix's search (INITIAL_MASKS,
+   500 x 10, IoU), then ours, a per-object refinement (REFINE_MASKS, 3 x 16 x 8, sigma 0.01);
+   the figures are of both stages together, the appendix's stage alone under
+   appendix_search_only;
 2. the light at the estimated poses (SIM_LIGHT, 3 x 50);
 3. a 10-step pushed sequence (the pusher starts behind one object and pushes it at a random
    0.05-0.10 m/s, 1-2 cm per action), tracked with masks in every frame (TRACKING_MASKS, 50 x 2)
@@ -37,13 +40,15 @@ from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
-    MSE_WEIGHT_IN_BOTH,
+    REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
     Observation,
+    combine_losses,
     estimate_poses,
     image_error,
     iou_loss,
+    refine_estimate,
 )
 from osf_perception.kiloosf.model import KiloOSF
 from osf_perception.kiloosf.renderer import RenderLight
@@ -86,14 +91,10 @@ class OracleScorer:
             labels.append(np.stack([r.labels for r in renders]))
             rgb.append(np.stack([r.rgb for r in renders]))
         labels_t = torch.as_tensor(np.stack(labels))
-        total = torch.zeros(len(poses))
-        if loss in ("iou", "both"):
-            total += iou_loss(labels_t, torch.as_tensor(obs.labels), poses.shape[1])
-        if loss in ("mse", "both"):
-            rgb_t = torch.as_tensor(np.stack(rgb), dtype=torch.float32) / 255.0
-            total += image_error(rgb_t, labels_t, obs) * (MSE_WEIGHT_IN_BOTH if loss == "both"
-                                                         else 1.0)
-        return total.numpy().astype(np.float64)
+        rgb_t = torch.as_tensor(np.stack(rgb), dtype=torch.float32) / 255.0
+        return combine_losses(
+            loss, lambda: iou_loss(labels_t, torch.as_tensor(obs.labels), poses.shape[1]),
+            lambda: image_error(rgb_t, labels_t, obs))
 
     def close(self) -> None:
         self.world.close()
@@ -176,11 +177,16 @@ def run_scene(seed: int, models, steps: int, with_oracle: bool, searches: dict) 
         shapes = [TrueShape(n) for n in OBJECTS]
         renderers["oracle"] = (shapes, OracleScorer(OBJECTS, truth0, sim_light))
     for who, (objects, scorer) in renderers.items():
-        first = estimate_poses(objects, obs0, searches["initial"], None, seed=seed,
-                               scorer=scorer)
+        appendix = estimate_poses(objects, obs0, searches["initial"], None, seed=seed,
+                                  scorer=scorer)
+        first = refine_estimate(appendix, objects, obs0, searches["refine"], seed=seed,
+                                scorer=scorer)
         rec = {"initial_pos_err_cm": position_errors_cm(first.poses, truth0).tolist(),
                "initial_yaw_err_deg": yaw_errors_deg(first.poses, truth0).tolist(),
-               "initial_s": first.seconds}
+               "initial_s": first.seconds,
+               "appendix_pos_err_cm": position_errors_cm(appendix.poses, truth0).tolist(),
+               "appendix_yaw_err_deg": yaw_errors_deg(appendix.poses, truth0).tolist(),
+               "appendix_s": appendix.seconds}
         if who == "ours":
             light = estimate_light(models, first.poses, obs0, SIM_LIGHT, seed=seed)
             rec["light_err_deg"] = light_error_deg(light.light.direction, light_dir)
@@ -224,6 +230,10 @@ def summarise(records: list[dict], who: str) -> dict:
         "tracking_mse_pos_err_cm_final_mean": float(np.mean([r["tracking_mse_pos_err_cm"][-1]
                                                              for r in rows])),
         "tracking_mse_s_median": float(np.median(flat("tracking_mse_s"))),
+        "appendix_search_only": {
+            "pos_err_cm_mean": float(flat("appendix_pos_err_cm").mean()),
+            "yaw_err_deg_mean": float(flat("appendix_yaw_err_deg").mean()),
+            "initial_s_median": statistics.median(r["appendix_s"] for r in rows)},
     }
     if "light_err_deg" in rows[0]:
         out["light_err_deg_mean"] = float(np.mean([r["light_err_deg"] for r in rows]))
@@ -241,7 +251,7 @@ def main() -> None:
     args = parser.parse_args()
     cache = default_cache_dir()
     models = [KiloOSF.load(model_path(cache, n, args.preset), n) for n in OBJECTS]
-    searches = {"initial": INITIAL_MASKS, "tracking": TRACKING_MASKS,
+    searches = {"initial": INITIAL_MASKS, "refine": REFINE_MASKS, "tracking": TRACKING_MASKS,
                 "tracking_mse": TRACKING_APPEARANCE}
     settings = {"preset": args.preset, "steps": args.steps, "size": SIZE,
                 "searches": {k: asdict(v) for k, v in searches.items()},

@@ -10,12 +10,14 @@ from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
+    REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
     Observation,
     PoseSearch,
     estimate_poses,
     params_to_poses,
+    refine_estimate,
     score,
     triangulate_masks,
 )
@@ -133,6 +135,41 @@ def test_any_renderer_can_score_the_search():
     assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
     assert sum(calls) == result.renders and result.history == sorted(result.history,
                                                                      reverse=True)
+
+
+def test_per_object_search_moves_one_object_at_a_time():
+    class Box:
+        bbox = (np.array([-0.02, -0.02, -0.02]), np.array([0.02, 0.02, 0.02]))
+
+    target = np.array([[0.10, 0.05, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [-0.08, -0.12, 0.04, 0.0, 0.0, 0.0, 1.0]])
+    varied = []
+
+    def bowl(poses, obs, loss):
+        # Which objects differ between the candidates of this call.
+        varied.append(tuple(np.flatnonzero(np.ptp(poses[..., :3], axis=0).max(axis=1) > 0)))
+        return ((poses[..., :3] - target[None, :, :3]) ** 2).sum(axis=(1, 2))
+
+    start = target.copy()
+    start[:, :2] += [[-0.02, 0.02], [0.02, 0.01]]
+    search = PoseSearch(0.01, 16, 25, per_object=True)
+    result = estimate_poses([Box(), Box()], Observation([], None, None), search, start, seed=4,
+                            scorer=bowl)
+    assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
+    assert {v for v in varied if v} == {(0,), (1,)}
+    assert len(result.history) == 2 * search.iterations
+
+
+def test_refinement_after_the_initial_search_brings_objects_closer(models, scene):
+    world, observe = scene
+    truth = world.object_poses()
+    obs = observe()
+    first = estimate_poses(models, obs, PoseSearch(0.2, 20, 2), None, seed=0)
+    refined = refine_estimate(first, models, obs, REFINE_MASKS, seed=0)
+    before, after = position_errors(first.poses, truth), position_errors(refined.poses, truth)
+    assert after.mean() < before.mean(), (before, after)
+    assert np.all(after < 0.02), after
+    assert refined.seconds > first.seconds and refined.renders > first.renders
 
 
 def test_observations_resize_with_their_intrinsics(scene):

@@ -153,3 +153,24 @@ def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
         planner.act(bad, np.zeros(3), lo, hi)
     with pytest.raises(PlanningError, match="shape"):
         planner.act(goal[:2], np.zeros(3), lo, hi)
+
+
+def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(quick_dynamics):
+    model, _, _ = quick_dynamics
+    poses, pusher, lo, hi = scene([[0.0, 0.0]], [-0.09, 0.0])
+    goal = poses[0].clone()
+    goal[0, 0] += 0.06
+    planner = PushPlanner(model, MPPIConfig(horizon=12, samples=128), seed=0)
+    planner.set_goal(goal.numpy())
+    plan = planner.plan_sequence(poses[0].numpy(), pusher[0].numpy(), lo[0].numpy(),
+                                 hi[0].numpy(), iterations=4)
+    assert plan.shape == (12, 2) and np.all(np.abs(plan) <= 0.3) and np.all(np.isfinite(plan))
+    with torch.no_grad():
+        predicted, _ = model.rollout(poses, pusher,
+                                     torch.as_tensor(plan, dtype=torch.float32)[None], lo, hi)
+    still = float(torch.linalg.norm(poses[0, 0, :2] - goal[0, :2]))
+    moved = float(torch.linalg.norm(predicted[0, -1, 0, :2] - goal[0, :2]))
+    assert moved < still, (moved, still)
+    with pytest.raises(ValueError, match="at least 1 iteration"):
+        planner.plan_sequence(poses[0].numpy(), pusher[0].numpy(), lo[0].numpy(),
+                              hi[0].numpy(), iterations=0)

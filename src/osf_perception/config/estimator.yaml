@@ -14,11 +14,20 @@
     initial.iterations: 10
     initial.loss: iou
     initial.image_size: 0     # 0 = as observed
+    initial.per_object: false # the paper's joint search over all objects
+    refine.enabled: true      # ours: a narrow per-object search after the initial one
+    refine.sigma: 0.01
+    refine.population: 16
+    refine.iterations: 8
+    refine.loss: iou
+    refine.image_size: 0
+    refine.per_object: true
     tracking.sigma: 0.01
     tracking.population: 50
     tracking.iterations: 2
     tracking.loss: iou
     tracking.image_size: 0
+    tracking.per_object: false
     light.model: sim          # sim, real or none
     light.sigma: 0.8
     light.population: 50

@@ -102,8 +102,8 @@ class PushPlanner:
         self.mppi.reset()
 
     @torch.no_grad()
-    def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
-        """Replan from this scene and return the first action (vx, vy), m/s, within bounds."""
+    def improve(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
+        """One MPPI update of the whole plan from this scene, nothing executed; the plan."""
         if self.goal is None:
             raise PlanningError("no goal set")
         n = self.goal.shape[0]
@@ -122,9 +122,28 @@ class PushPlanner:
             return goal_cost(predicted, self.goal, self.cost, path, target)
 
         self.plan = self.mppi.plan(rollout_cost)
+        return self.plan
+
+    def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
+        """Replan from this scene and return the first action (vx, vy), m/s, within bounds;
+        the rest of the plan warm-starts the next call."""
         limit = self.mppi.config.action_limit
-        action = self.plan[0].clamp(-limit, limit).numpy().astype(np.float64)
+        plan = self.improve(poses, pusher, bbox_min, bbox_max)
+        action = plan[0].clamp(-limit, limit).numpy().astype(np.float64)
         self.mppi.shift()
         if not np.all(np.isfinite(action)):
             raise PlanningError("the plan holds NaN; not acting")
         return action
+
+    def plan_sequence(self, poses, pusher, bbox_min, bbox_max, iterations: int) -> np.ndarray:
+        """The open-loop mode's whole plan (horizon, 2): ``iterations`` MPPI updates from one
+        scene, clipped to the bounds."""
+        if iterations < 1:
+            raise ValueError(f"open-loop planning needs at least 1 iteration, got {iterations}")
+        for _ in range(iterations):
+            plan = self.improve(poses, pusher, bbox_min, bbox_max)
+        limit = self.mppi.config.action_limit
+        plan = plan.clamp(-limit, limit).numpy().astype(np.float64)
+        if not np.all(np.isfinite(plan)):
+            raise PlanningError("the plan holds NaN; not acting")
+        return plan

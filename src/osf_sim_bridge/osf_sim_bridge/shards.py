@@ -57,7 +57,7 @@ def open_dataset(folder: Path, kind: str, settings: dict, overwrite: bool = Fals
     if overwrite:
         for old in folder.glob("shard_*.npz"):
             old.unlink()
-    _atomic_write(manifest, lambda f: f.write(json.dumps(wanted, indent=2).encode()))
+    atomic_write(manifest, lambda f: f.write(json.dumps(wanted, indent=2).encode()))
 
 
 def read_manifest(folder: Path) -> dict:
@@ -78,7 +78,7 @@ def shard_is_complete(path: Path) -> bool:
 
 
 def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    _atomic_write(path, lambda f: np.savez(f, **arrays))
+    atomic_write(path, lambda f: np.savez(f, **arrays))
 
 
 def read_shard(path: Path) -> dict[str, np.ndarray]:
@@ -104,7 +104,8 @@ def read_dataset(folder: Path, kind: str) -> tuple[dict, list[dict[str, np.ndarr
     return manifest, [read_shard(p) for p in paths]
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
+    """Write through a temporary file renamed into place: a file that exists is complete."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

@@ -1,11 +1,14 @@
 """Every object's 6-DoF pose by CMA-ES over KiloOSF renders (appendix sections 3.1 and 7).
 
 Each object is 7 numbers, position in [-0.5, 0.5] x [-0.5, 0.5] x [0, 0.1] and an unnormalised
-quaternion in [-0.3, 0.3]^4 (normalised before rendering); all objects are optimised jointly. The
-loop is cmaes' ask/tell: ask a population, render it in one batched call, score, tell. Losses:
-``iou`` (1 - mask IoU, summed over objects and views; silhouettes only), ``mse`` (appearance
-MSE of full renders) or ``both``. The renderer is a parameter (a ``Scorer``): KiloOSF by
-default; benchmarks plug in PyBullet rendering the true shapes as an oracle.
+quaternion in [-0.3, 0.3]^4 (normalised before rendering); all objects are optimised jointly, as
+in the paper, or (``per_object``) one object at a time with the others held: ours, for the
+narrow refinement after the initial search, where a 7-D search needs far fewer renders to move
+each object than a 7N-D one. The loop is cmaes' ask/tell: ask a population, render it in one
+batched call, score, tell. Losses: ``iou`` (1 - mask IoU, summed over objects and views;
+silhouettes only), ``mse`` (appearance MSE of full renders) or ``both``. The renderer is a
+parameter (a ``Scorer``): KiloOSF by default; benchmarks plug in PyBullet rendering the true
+shapes as an oracle.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class PoseSearch:
     loss: str = "iou"
     image_size: int | None = None   # render the population at this longer side, px (None: as
                                     # observed); the observation is area-resized to match
+    per_object: bool = False        # one CMA-ES run per object in turn, the others held
 
     def __post_init__(self):
         if self.loss not in LOSSES:
@@ -57,6 +61,10 @@ INITIAL_FIRST_MASK = PoseSearch(sigma=0.2, population=1000, iterations=20, loss=
 TRACKING_APPEARANCE = PoseSearch(sigma=0.01, population=500, iterations=2, loss="mse",
                                  image_size=32)
 REAL_FROM_PRIOR = PoseSearch(sigma=0.05, population=15, iterations=125, loss="iou")
+# Ours, after the initial search: the 7N-D search at sigma 0.2 rarely improves on its start (the
+# triangulated, yaw-swept mask centroids, ~1 cm off: a silhouette's centroid is not the
+# object's centre); per object at sigma 0.01, 384 renders move each to its silhouette.
+REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", per_object=True)
 
 
 @dataclass
@@ -176,22 +184,31 @@ def appearance_loss(models, poses, obs: Observation, settings: RenderSettings) -
     return image_error(rgb, out.labels, obs)
 
 
+def combine_losses(loss: str, iou: Callable[[], torch.Tensor],
+                   mse: Callable[[], torch.Tensor]) -> np.ndarray:
+    """The search's loss per candidate from its parts, each computed only if ``loss`` needs it:
+    any renderer scores the same way."""
+    total = iou() if loss in ("iou", "both") else 0.0
+    if loss in ("mse", "both"):
+        total = total + mse() * (MSE_WEIGHT_IN_BOTH if loss == "both" else 1.0)
+    return total.numpy().astype(np.float64)
+
+
 def score(models, poses: np.ndarray, obs: Observation, loss: str,
           settings: RenderSettings | None = None) -> np.ndarray:
     """Loss of each candidate scene (P, N, 7) against ``obs``, rendered by the KiloOSF models."""
-    n = len(models)
-    total = torch.zeros(poses.shape[0])
-    if loss in ("iou", "both"):
+    def iou():
         if obs.labels is None:
             raise ValueError("the iou loss needs observed masks")
-        total += iou_loss(render_silhouettes(models, poses, obs.cameras),
-                          torch.as_tensor(obs.labels), n)
-    if loss in ("mse", "both"):
+        return iou_loss(render_silhouettes(models, poses, obs.cameras),
+                        torch.as_tensor(obs.labels), len(models))
+
+    def mse():
         if obs.rgb is None:
             raise ValueError("the mse loss needs observed images")
-        total += appearance_loss(models, poses, obs, settings or RenderSettings()) * (
-            MSE_WEIGHT_IN_BOTH if loss == "both" else 1.0)
-    return total.numpy().astype(np.float64)
+        return appearance_loss(models, poses, obs, settings or RenderSettings())
+
+    return combine_losses(loss, iou, mse)
 
 
 MSE_WEIGHT_IN_BOTH = 10.0  # an MSE of 0.01 weighs as much as 0.1 of IoU
@@ -266,26 +283,56 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
     box = bounds(models)
     if initial is None:
         initial = triangulate_masks(obs, n, models, scorer)
-    mean = poses_to_params(initial, models)
-    opt = CMA(mean=mean, sigma=search.sigma, bounds=box, seed=seed,
-              population_size=search.population)
+    x = poses_to_params(initial, models)
     # The start itself competes: the estimate is never worse than where the search began.
-    best_x = mean
-    best_loss = float(scorer(params_to_poses(mean[None], n), obs, search.loss)[0])
+    best_loss = float(scorer(params_to_poses(x[None], n), obs, search.loss)[0])
     history, renders = [], 1
+    blocks = ([slice(7 * k, 7 * k + 7) for k in range(n)] if search.per_object
+              else [slice(0, 7 * n)])
+    for b, block in enumerate(blocks):
+        x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block, box[block],
+                                        seed + b, history)
+        renders += r
+    return PoseEstimate(params_to_poses(x[None], n)[0], best_loss,
+                        time.perf_counter() - t0, renders, history)
+
+
+def _search_block(scorer: Scorer, obs: Observation, search: PoseSearch, x: np.ndarray,
+                  best_loss: float, block: slice, box: np.ndarray, seed: int,
+                  history: list[float]) -> tuple[np.ndarray, float, int]:
+    """CMA-ES over ``x[block]`` with the rest of ``x`` held; the best full vector and loss."""
+    n = len(x) // 7
+    opt = CMA(mean=x[block].copy(), sigma=search.sigma, bounds=box, seed=seed,
+              population_size=search.population)
+    renders = 0
+
+    def candidates(parts: np.ndarray) -> np.ndarray:
+        full = np.repeat(x[None], len(parts), axis=0)
+        full[:, block] = parts
+        return full
+
     for _ in range(search.iterations):
-        xs = np.stack([opt.ask() for _ in range(opt.population_size)])
+        xs = candidates(np.stack([opt.ask() for _ in range(opt.population_size)]))
         losses = scorer(params_to_poses(xs, n), obs, search.loss)
         renders += len(xs)
-        opt.tell(list(zip(xs, losses, strict=True)))
+        opt.tell(list(zip(xs[:, block], losses, strict=True)))
         i = int(np.argmin(losses))
-        if losses[i] < best_loss:
-            best_x, best_loss = xs[i], float(losses[i])
+        if losses[i] < best_loss or not np.isfinite(best_loss):
+            x, best_loss = xs[i].copy(), float(losses[i])
         history.append(best_loss)
     # CMA-ES's mean often beats every sample it drew (it averages the good ones).
-    mean_loss = float(scorer(params_to_poses(opt.mean[None], n), obs, search.loss)[0])
-    renders += 1
+    mean = candidates(opt.mean[None])
+    mean_loss = float(scorer(params_to_poses(mean, n), obs, search.loss)[0])
     if mean_loss < best_loss or not np.isfinite(best_loss):
-        best_x, best_loss = opt.mean.copy(), mean_loss
-    return PoseEstimate(params_to_poses(best_x[None], n)[0], best_loss,
-                        time.perf_counter() - t0, renders, history)
+        x, best_loss = mean[0], mean_loss
+    return x, best_loss, renders + 1
+
+
+def refine_estimate(first: PoseEstimate, models, obs: Observation, search: PoseSearch,
+                    seed: int = 0, settings: RenderSettings | None = None,
+                    scorer: Scorer | None = None) -> PoseEstimate:
+    """A second search from ``first``'s poses, reported as one estimate (time, renders and
+    history of both stages)."""
+    second = estimate_poses(models, obs, search, first.poses, seed, settings, scorer)
+    return PoseEstimate(second.poses, second.loss, first.seconds + second.seconds,
+                        first.renders + second.renders, first.history + second.history)

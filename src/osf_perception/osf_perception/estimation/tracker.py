@@ -1,7 +1,8 @@
 """The estimator's loop without ROS: light once, poses on every observation, warm-started.
 
-The first observation gets the initial search from the table's centre (masks, IoU), then the
-light is estimated at those poses; every later observation is tracked from the last estimate.
+The first observation gets the initial search from the triangulated masks (IoU) and, ours, a
+narrow per-object refinement (``refine``; None skips it), then the light is estimated at those
+poses; every later observation is tracked from the last estimate.
 An estimate that is not finite is refused and the last good one kept. The appendix's masks-in-
 first-frame-only mode tracks with the appearance loss instead.
 """
@@ -17,11 +18,13 @@ from osf_interfaces.arrays import CameraArrays, ViewArrays
 from osf_perception.estimation.light import SIM_LIGHT, LightEstimate, LightSearch, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
+    REFINE_MASKS,
     TRACKING_MASKS,
     Observation,
     PoseEstimate,
     PoseSearch,
     estimate_poses,
+    refine_estimate,
 )
 from osf_perception.kiloosf.renderer import RenderLight
 
@@ -33,6 +36,7 @@ class EstimationError(RuntimeError):
 @dataclass
 class TrackerSettings:
     initial: PoseSearch = INITIAL_MASKS
+    refine: PoseSearch | None = REFINE_MASKS
     tracking: PoseSearch = TRACKING_MASKS
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
@@ -111,7 +115,8 @@ class Tracker:
         obs = observation_from_views(views, self.names, st.light, search.loss != "mse",
                                      self.backgrounds)
         self._check_masks(obs, search)
-        result = estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates)
+        result = (self._initial(obs) if first else
+                  estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates))
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
         st.poses, st.last = result.poses, result
@@ -137,8 +142,14 @@ class Tracker:
         obs = observation_from_views(views, self.names, self.state.light,
                                      self.settings.initial.loss != "mse", self.backgrounds)
         self._check_masks(obs, self.settings.initial)
-        return estimate_poses(self.models, obs, self.settings.initial, None,
-                              seed=self.settings.seed)
+        return self._initial(obs)
+
+    def _initial(self, obs: Observation) -> PoseEstimate:
+        s = self.settings
+        result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
+        if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
+            result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
+        return result
 
     def confidence(self, result: PoseEstimate, views: int) -> float:
         """1 for a perfect match, falling with the loss per object and view."""

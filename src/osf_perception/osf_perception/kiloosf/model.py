@@ -22,6 +22,7 @@ from torch import nn
 
 from osf_perception.kiloosf.encoding import encoded_size, frequency_encoding
 from osf_perception.kiloosf.tiny_mlps import Blocks, GroupedLinear
+from osf_sim_bridge.model_files import read_model_file, write_model_file
 
 FILE_FORMAT = "osf-push-kiloosf"
 FILE_VERSION = 1
@@ -204,38 +205,21 @@ class KiloOSF(nn.Module):
     # --- file -------------------------------------------------------------------------------
     def save(self, path: str | Path, report: dict | None = None) -> None:
         """Write the versioned model file atomically (object name, bbox, occupancy, config)."""
-        path = Path(path)
         lo, hi = self.bbox
-        doc = {"format": FILE_FORMAT, "version": FILE_VERSION, "name": self.name,
-               "config": dataclasses.asdict(self.config), "bbox_min": lo.tolist(),
-               "bbox_max": hi.tolist(), "grid_min": self.grid_min.tolist(),
-               "grid_max": self.grid_max.tolist(), "occupancy": self.occupancy.clone(),
-               "dense_occupancy": self.dense_occupancy.clone(),
-               # Half precision on disk halves the file; renders change by under 1/255.
-               "weights": {k: v.half() for k, v in self.state_dict().items()
-                           if k.startswith(("layer", "density", "colour"))},
-               "report": report or {}}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        torch.save(doc, tmp)
-        tmp.replace(path)
+        write_model_file(path, FILE_FORMAT, FILE_VERSION, {
+            "name": self.name, "config": dataclasses.asdict(self.config),
+            "bbox_min": lo.tolist(), "bbox_max": hi.tolist(), "grid_min": self.grid_min.tolist(),
+            "grid_max": self.grid_max.tolist(), "occupancy": self.occupancy.clone(),
+            "dense_occupancy": self.dense_occupancy.clone(),
+            # Half precision on disk halves the file; renders change by under 1/255.
+            "weights": {k: v.half() for k, v in self.state_dict().items()
+                        if k.startswith(("layer", "density", "colour"))},
+            "report": report or {}})
 
     @classmethod
     def load(cls, path: str | Path, expected_name: str | None = None) -> KiloOSF:
-        path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"KiloOSF model file {path} does not exist; train it with "
-                                 f"train_kiloosf --object <name>")
-        try:
-            doc = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # torch raises many kinds on a damaged file
-            raise ModelFileError(f"KiloOSF model file {path} is corrupt or not a model "
-                                 f"({type(err).__name__}: {err})") from None
-        if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
-            raise ModelFileError(f"{path} is not a KiloOSF model file")
-        if doc.get("version") != FILE_VERSION:
-            raise ModelFileError(f"{path} is a version {doc.get('version')} KiloOSF file; this "
-                                 f"code reads version {FILE_VERSION}: retrain the object")
+        doc = read_model_file(path, FILE_FORMAT, FILE_VERSION, "KiloOSF model",
+                              "train_kiloosf --object <name>", ModelFileError)
         if expected_name is not None and doc.get("name") != expected_name:
             raise ModelFileError(f"{path} holds the model of {doc.get('name')!r}, not "
                                  f"{expected_name!r}")

@@ -66,14 +66,16 @@ class Estimator(Node):
             return self.declare_parameter(
                 name, default, ParameterDescriptor(description=description)).value
 
-        def search(prefix, sigma, population, iterations, loss):
+        def search(prefix, sigma, population, iterations, loss, per_object=False):
             size = int(declare(f"{prefix}.image_size", 0, f"{prefix}: render candidates at "
                                "this longer side, px; 0 = the observation's size"))
             return PoseSearch(
                 float(declare(f"{prefix}.sigma", sigma, f"{prefix} search: CMA-ES sigma")),
                 int(declare(f"{prefix}.population", population, f"{prefix}: population")),
                 int(declare(f"{prefix}.iterations", iterations, f"{prefix}: iterations")),
-                declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"), size or None)
+                declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"), size or None,
+                bool(declare(f"{prefix}.per_object", per_object, f"{prefix}: one search per "
+                             "object in turn, the others held (else all jointly)")))
 
         from osf_sim_bridge.shards import default_cache_dir
 
@@ -96,6 +98,10 @@ class Estimator(Node):
                                 int(declare("light.iterations", 3, "light: iterations")))
         tracker = TrackerSettings(
             initial=search("initial", 0.2, 500, 10, "iou"),
+            refine=(search("refine", 0.01, 16, 8, "iou", per_object=True)
+                    if declare("refine.enabled", True, "after the initial search, a narrow "
+                               "per-object one (ours; false = the appendix's search only)")
+                    else None),
             tracking=search("tracking", 0.01, 50, 2, "iou"),
             light=light, seed=int(declare("seed", 0, "CMA-ES seed")))
         return EstimatorSettings(objects, model_dir or str(default_cache_dir() / "kiloosf"),

@@ -212,12 +212,8 @@ class Planner(Node):
                                                      horizon=ep.max_steps), self.cost,
                               self.seed)
         planner.set_goal(ep.goal.poses)
-        pusher = self.scene.pusher_position
-        for _ in range(self.open_loop_iterations):
-            planner.act(poses, pusher, lo, hi)
-            planner.mppi.mean = planner.plan.clone()  # undo the shift: plan again from here
-        plan = planner.plan.numpy().astype(np.float64)
-        return plan.clip(-self.mppi.action_limit, self.mppi.action_limit)
+        return planner.plan_sequence(poses, self.scene.pusher_position, lo, hi,
+                                     self.open_loop_iterations)
 
     # --- episodes --------------------------------------------------------------------------
     def start_episode(self, goal: conv.SceneArrays, max_steps: int, tolerance: float) -> Episode:

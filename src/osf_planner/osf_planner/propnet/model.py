@@ -23,6 +23,7 @@ from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pushe
 from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
 from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
 from osf_planner.propnet.rotations import quat_multiply, rotvec_to_quat
+from osf_sim_bridge.model_files import read_model_file, write_model_file
 
 FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 1
 OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of a metre
@@ -134,29 +135,13 @@ class PropNetDynamics(nn.Module):
 
     # --- files -----------------------------------------------------------------------------
     def save(self, path: str | Path, report: dict | None = None) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save({"format": FILE_FORMAT, "version": FILE_VERSION,
-                    "config": asdict(self.config), "state": self.state_dict(),
-                    "report": report or {}}, tmp)
-        tmp.replace(path)
+        write_model_file(path, FILE_FORMAT, FILE_VERSION, {
+            "config": asdict(self.config), "state": self.state_dict(), "report": report or {}})
 
     @classmethod
     def load(cls, path: str | Path) -> PropNetDynamics:
-        path = Path(path)
-        if not path.is_file():
-            raise DynamicsFileError(f"dynamics model file {path} does not exist; train it with "
-                                    f"train_dynamics")
-        try:
-            doc = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as err:  # torch raises many kinds on a damaged file
-            raise DynamicsFileError(f"dynamics model file {path} is corrupt ({err})") from None
-        if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
-            raise DynamicsFileError(f"{path} is not a dynamics model file")
-        if doc.get("version") != FILE_VERSION:
-            raise DynamicsFileError(f"{path} is version {doc.get('version')}; this code reads "
-                                    f"version {FILE_VERSION}: retrain")
+        doc = read_model_file(path, FILE_FORMAT, FILE_VERSION, "dynamics model",
+                              "train_dynamics", DynamicsFileError)
         config = doc["config"]
         config["workspace"] = tuple(config["workspace"])
         model = cls(DynamicsConfig(**config))
