@@ -7,9 +7,17 @@ from scipy.spatial.transform import Rotation
 
 from osf_planner.mppi import MPPI, MPPIConfig, correlated_noise, samples_for
 from osf_planner.planner import PlanningError, PushPlanner, goal_cost
+from osf_planner.propnet.dataset import Windows
 from osf_planner.propnet.graph import edges, node_features, pusher_box
 from osf_planner.propnet.model import DynamicsConfig, DynamicsFileError, PropNetDynamics
-from osf_planner.propnet.rotations import quat_multiply, quat_to_rotvec, rotvec_to_quat
+from osf_planner.propnet.rotations import (
+    from_heading_motion,
+    heading_motion,
+    quat_multiply,
+    quat_to_rotvec,
+    rotvec_to_quat,
+    yaw_of,
+)
 from osf_planner.propnet.training import PRESETS, evaluate
 from osf_planner.task import run_episode, sample_task
 from osf_sim_bridge.world import World
@@ -53,6 +61,41 @@ def test_rotations_match_scipy():
     assert np.allclose(quat_to_rotvec(torch.tensor(q)).numpy(), Rotation.from_quat(q).as_rotvec(),
                        atol=1e-6)
     assert torch.allclose(quat_to_rotvec(rotvec_to_quat(torch.zeros(2, 3))), torch.zeros(2, 3))
+
+
+def test_turning_a_window_turns_poses_pusher_and_actions_alike():
+    rng = np.random.default_rng(0)
+    quats = Rotation.from_euler("zyx", rng.uniform(-0.3, 0.3, (24, 3)) * [10, 1, 1]).as_quat()
+    w = Windows(torch.cat([torch.as_tensor(rng.uniform(-0.2, 0.2, (2, 4, 3, 3))),
+                           torch.as_tensor(quats).reshape(2, 4, 3, 4)], -1).float(),
+                torch.as_tensor(rng.uniform(-0.3, 0.3, (2, 4, 3))).float(),
+                torch.as_tensor(rng.uniform(-0.3, 0.3, (2, 3, 2))).float(),
+                BOX[0].expand(2, 3, 3), BOX[1].expand(2, 3, 3))
+    angles = torch.tensor([0.7, -2.0])
+    t = w.turned(angles)
+    for k, a in enumerate(angles.tolist()):
+        turn = Rotation.from_euler("z", a)
+        np.testing.assert_allclose(t.poses[k, ..., :3].reshape(-1, 3),
+                                   turn.apply(w.poses[k, ..., :3].reshape(-1, 3)), atol=1e-6)
+        np.testing.assert_allclose(t.pusher[k], turn.apply(w.pusher[k]), atol=1e-6)
+        np.testing.assert_allclose(t.actions[k], turn.apply(np.pad(w.actions[k], ((0, 0), (0, 1)))
+                                                            )[:, :2], atol=1e-6)
+        want = (turn * Rotation.from_quat(w.poses[k, ..., 3:].reshape(-1, 4))).as_matrix()
+        got = Rotation.from_quat(t.poses[k, ..., 3:].reshape(-1, 4)).as_matrix()
+        np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_motion_in_the_heading_frame_round_trips():
+    motion = torch.randn(5, 6)
+    heading = torch.rand(5) * 6
+    back = from_heading_motion(heading_motion(motion, heading), heading)
+    torch.testing.assert_close(back, motion)
+    # Facing +y, a push along the table's +x is a push to the object's right (-y).
+    local = heading_motion(torch.tensor([[1.0, 0, 0, 0, 0, 0]]), torch.tensor([np.pi / 2]))
+    torch.testing.assert_close(local, torch.tensor([[0.0, -1.0, 0, 0, 0, 0]]), atol=1e-6,
+                               rtol=0)
+    yaw = yaw_of(torch.as_tensor(Rotation.from_euler("z", 2.5).as_quat()))
+    assert float(yaw) == pytest.approx(2.5)
 
 
 def test_model_shapes_and_the_pusher_moves_by_its_action():

@@ -23,12 +23,17 @@ import numpy as np
 
 
 def _dynamics(cache: Path) -> Path:
+    from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
     from osf_planner.propnet.training import PRESETS, model_path, train_dynamics
 
     for preset in ("full", "quick"):
-        if model_path(cache, preset).is_file():
+        try:
+            PropNetDynamics.load(model_path(cache, preset))
             return model_path(cache, preset)
-    print("push_demo: no trained dynamics in the cache; training the quick preset "
+        except DynamicsFileError as err:
+            if model_path(cache, preset).is_file():
+                print(f"push_demo: {err}", flush=True)
+    print("push_demo: no usable trained dynamics in the cache; training the quick preset "
           "(about 2 minutes)", flush=True)
     train_dynamics(PRESETS["quick"], cache)
     return model_path(cache, "quick")

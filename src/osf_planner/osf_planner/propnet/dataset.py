@@ -15,7 +15,13 @@ import numpy as np
 import torch
 
 from osf_planner.propnet.graph import node_features, pusher_box
-from osf_planner.propnet.rotations import rotation_between
+from osf_planner.propnet.rotations import (
+    heading_motion,
+    quat_multiply,
+    rotation_between,
+    to_heading,
+    yaw_of,
+)
 from osf_sim_bridge.shards import read_dataset
 
 
@@ -33,6 +39,21 @@ class Windows:
     def subset(self, index) -> Windows:
         return Windows(self.poses[index], self.pusher[index], self.actions[index],
                        self.bbox_min[index], self.bbox_max[index])
+
+    def turned(self, angles: torch.Tensor) -> Windows:
+        """Each window turned about the table's vertical axis by its angle (W,), rad: pushes on a
+        flat table do the same whichever way the scene faces, so training sees every contact
+        from many sides (ours; the appendix does not augment)."""
+        a = angles.to(self.poses.dtype)
+        turn = torch.stack([torch.zeros_like(a), torch.zeros_like(a), torch.sin(a / 2),
+                            torch.cos(a / 2)], -1)
+        poses = torch.cat([to_heading(self.poses[..., :2], -a[:, None, None]),
+                           self.poses[..., 2:3],
+                           quat_multiply(turn[:, None, None], self.poses[..., 3:])], -1)
+        pusher = torch.cat([to_heading(self.pusher[..., :2], -a[:, None]), self.pusher[..., 2:]],
+                           -1)
+        return Windows(poses, pusher, to_heading(self.actions, -a[:, None]), self.bbox_min,
+                       self.bbox_max)
 
 
 @dataclass
@@ -85,7 +106,8 @@ def split(trajectories: Trajectories, validation: float, seed: int
 
 
 def normalisation(train: Trajectories, pusher_radius: float, pusher_height: float):
-    """(input_mean, input_std, motion_mean, motion_std) over every training state and action."""
+    """(input_mean, input_std, motion_mean, motion_std) over every training state and action;
+    the motions in each object's heading frame, as the model predicts them."""
     poses = torch.as_tensor(train.poses[:, :-1], dtype=torch.float32)
     j, t, n, _ = poses.shape
     flat = poses.reshape(j * t, n, 7)
@@ -96,6 +118,7 @@ def normalisation(train: Trajectories, pusher_radius: float, pusher_height: floa
         torch.as_tensor(train.bbox_max, dtype=torch.float32).repeat_interleave(t, 0),
         pusher_box(pusher_radius, pusher_height)).reshape(-1, 16)
     after = torch.as_tensor(train.poses[:, 1:], dtype=torch.float32).reshape(j * t, n, 7)
-    motion = torch.cat([after[..., :3] - flat[..., :3],
-                        rotation_between(after[..., 3:], flat[..., 3:])], -1).reshape(-1, 6)
+    motion = heading_motion(torch.cat([after[..., :3] - flat[..., :3],
+                                       rotation_between(after[..., 3:], flat[..., 3:])], -1),
+                            yaw_of(flat[..., 3:])).reshape(-1, 6)
     return feats.mean(0), feats.std(0), motion.mean(0), motion.std(0)

@@ -1,7 +1,15 @@
 """The PropNet dynamics: one action's motion of every object, from the scene graph.
 
 step: features -> normalise -> encode nodes and edges -> 3 propagation steps -> predict each
-object's normalised motion -> de-normalise -> move the objects. An object that no path of edges
+object's normalised motion -> de-normalise -> move the objects.
+
+Heading frames (ours; the appendix leaves the edge inputs and the motion's frame open): each
+edge is told, besides the table-frame offset, the offset and the pusher's action in its
+receiver's heading frame (the object's yaw), and each object's motion is predicted in its own
+heading frame, then turned into the table frame. A push then looks the same to the network
+whichever way the object faces: it learns how a box moves when struck on a face, not that for
+every yaw anew, which the appendix's random walk (contact in ~5% of the object-steps) gives
+too few examples of. An object that no path of edges
 (at most as long as the propagation steps) joins to the pusher is left where it is: only the
 pusher brings motion, and the edge rule is what says two bodies may touch within one action
 (else the network's small output noise would drift every object at rest, most of them at any
@@ -22,11 +30,20 @@ from osf_planner.propnet.encoder import EdgeEncoder, NodeEncoder
 from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pusher_box
 from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
 from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
-from osf_planner.propnet.rotations import quat_multiply, rotvec_to_quat
+from osf_planner.propnet.rotations import (
+    from_heading_motion,
+    quat_multiply,
+    rotvec_to_quat,
+    to_heading,
+    yaw_of,
+)
 from osf_sim_bridge.model_files import read_model_file, write_model_file
 
-FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 1
+FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 2     # 2: heading frames
 OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of a metre
+ACTION_SCALE = 0.3   # m/s: the action bound
+EDGE_GEOMETRY = 8    # offset in the table frame (3) and in the receiver's heading frame (3),
+                     # the pusher's action in the receiver's heading frame (2)
 
 
 class DynamicsFileError(RuntimeError):
@@ -50,7 +67,7 @@ class PropNetDynamics(nn.Module):
         super().__init__()
         self.config = c = config or DynamicsConfig()
         self.node_encoder = NodeEncoder(NODE_FEATURES, c.hidden)
-        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden)
+        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden, EDGE_GEOMETRY)
         self.edge_propagator = EdgePropagator(c.hidden)
         self.node_propagator = NodePropagator(c.hidden)
         self.predictor = NodePredictor(c.hidden, MOTION_DIMS)
@@ -71,16 +88,20 @@ class PropNetDynamics(nn.Module):
         return node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
 
     def motion(self, feats: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
-        """(B, N, 6) normalised motion of every object over one action, from the node
-        features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1)."""
+        """(B, N, 6) normalised motion of every object over one action in its heading frame,
+        from the node features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1)."""
         b, m, _ = feats.shape
         x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1)
         bi, ri, si = torch.nonzero(adj, as_tuple=True)
         receivers, senders = bi * m + ri, bi * m + si
         positions = feats[..., :3].reshape(b * m, 3)
+        heading = yaw_of(feats[..., 3:7]).reshape(b * m)[receivers]
         offsets = (positions[receivers] - positions[senders]) / OFFSET_SCALE
+        action = feats[..., 7:9].reshape(b * m, 2)[receivers] / ACTION_SCALE
+        geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
+                              to_heading(action, heading)], -1)
         node_code = self.node_encoder(x)
-        edge_code = self.edge_encoder(x, offsets, receivers, senders)
+        edge_code = self.edge_encoder(x, geometry, receivers, senders)
         effect = torch.zeros_like(node_code)
         for _ in range(self.config.propagation_steps):
             edge_effect = self.edge_propagator(edge_code, effect, receivers, senders)
@@ -107,11 +128,11 @@ class PropNetDynamics(nn.Module):
             active = torch.nonzero(moving.any(1)).squeeze(1)
         else:
             active = torch.arange(poses.shape[0])
-        real = torch.zeros(*poses.shape[:2], MOTION_DIMS)
+        local = torch.zeros(*poses.shape[:2], MOTION_DIMS)
         if active.numel():
             motion = self.motion(feats[active], adj[active])
-            real = real.index_copy(0, active, motion * self.motion_std + self.motion_mean)
-        real = real * moving[..., None]
+            local = local.index_copy(0, active, motion * self.motion_std + self.motion_mean)
+        real = from_heading_motion(local, yaw_of(poses[..., 3:])) * moving[..., None]
         position = poses[..., :3] + real[..., :3]
         quat = quat_multiply(rotvec_to_quat(real[..., 3:]), poses[..., 3:])
         quat = quat / torch.linalg.norm(quat, dim=-1, keepdim=True)
@@ -148,3 +169,4 @@ class PropNetDynamics(nn.Module):
         model.load_state_dict(doc["state"])
         model.report = doc.get("report", {})
         return model.eval()
+

@@ -43,3 +43,26 @@ def quat_to_rotvec(q: torch.Tensor) -> torch.Tensor:
 def rotation_between(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """The rotation vector taking orientation b to orientation a (table frame): a * b^-1."""
     return quat_to_rotvec(quat_multiply(a, quat_conjugate(b)))
+
+
+def yaw_of(q: torch.Tensor) -> torch.Tensor:
+    """The heading (rad) of the rotation's x axis projected on the table plane."""
+    x, y, z, w = q.unbind(-1)
+    return torch.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+def to_heading(xy: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """Planar vectors (..., 2) in the table frame -> in the frame turned by ``heading``."""
+    c, s = torch.cos(heading), torch.sin(heading)
+    return torch.stack([c * xy[..., 0] + s * xy[..., 1], -s * xy[..., 0] + c * xy[..., 1]], -1)
+
+
+def heading_motion(motion: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    """(..., 6) table-frame motion [dp, rotation vector] -> in the heading frame (the planar
+    parts of both turned, the vertical ones kept)."""
+    return torch.cat([to_heading(motion[..., 0:2], heading), motion[..., 2:3],
+                      to_heading(motion[..., 3:5], heading), motion[..., 5:6]], -1)
+
+
+def from_heading_motion(motion: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+    return heading_motion(motion, -heading)

@@ -3,7 +3,8 @@ the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best 
 
 State errors are measured in the units of one action's typical motion (the training data's
 standard deviation of planar displacement for positions, of yaw change for rotations), so
-positions and orientations weigh alike. Resumable: a checkpoint after every epoch.
+positions and orientations weigh alike. Each training window is turned by a random yaw about
+the table's axis (ours, ``turn_scenes``). Resumable: a checkpoint after every epoch.
 Console script: ``train_dynamics --preset quick|full``.
 """
 
@@ -20,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
-from osf_planner.propnet.model import DynamicsConfig, PropNetDynamics
+from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics
 from osf_planner.propnet.rotations import rotation_between
 from osf_sim_bridge.scenes import SceneConfig
 from osf_sim_bridge.world import WorldConfig
@@ -36,6 +37,7 @@ class TrainPreset:
     batch: int = 32             # appendix section 4
     learning_rate: float = 3e-4  # appendix section 4
     validation: float = 0.1
+    turn_scenes: bool = True    # ours: each training window turned by a random yaw
     model: DynamicsConfig = field(default_factory=DynamicsConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -45,7 +47,7 @@ class TrainPreset:
 # actions, too few in a small set, so its short trajectories start the pusher among the objects
 # (and settle for 1 s instead of 1000 steps); full follows the appendix.
 PRESETS = {
-    "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=10,
+    "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
                          world=WorldConfig(settle_steps=240)),
     "full": TrainPreset("full", trajectories=1000, steps=50, epochs=30),
@@ -112,7 +114,8 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
     history, best, start = [], None, 0
     if checkpoint.is_file():
         state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        if state.get("preset") == asdict(preset) and state.get("data") == str(data):
+        if (state.get("preset") == asdict(preset) and state.get("data") == str(data)
+                and state.get("version") == FILE_VERSION):
             model.load_state_dict(state["model"])
             optimiser.load_state_dict(state["optimiser"])
             history, best, start = state["history"], state["best"], state["epoch"]
@@ -126,7 +129,10 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
         total = 0.0
         for s in tqdm(range(0, len(order), preset.batch), desc=f"epoch {epoch + 1}",
                       unit="batch", leave=False, disable=not progress):
-            loss = rollout_loss(model, train.subset(order[s:s + preset.batch]))
+            batch = train.subset(order[s:s + preset.batch])
+            if preset.turn_scenes:
+                batch = batch.turned(torch.as_tensor(rng.uniform(0, 2 * np.pi, len(batch))))
+            loss = rollout_loss(model, batch)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -138,7 +144,7 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
             best = {**scores, "state": {k: v.clone() for k, v in model.state_dict().items()}}
         torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
                     "history": history, "best": best, "epoch": epoch + 1,
-                    "preset": asdict(preset), "data": str(data),
+                    "preset": asdict(preset), "data": str(data), "version": FILE_VERSION,
                     "rng": torch.get_rng_state()}, checkpoint)
         bar.set_postfix(val_mm=f"{scores['rollout_pos_err_mm']:.2f}")
         bar.update(1)
