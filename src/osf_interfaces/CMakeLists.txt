@@ -20,6 +20,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/ResetEpisode.srv"
   "srv/EstimateLight.srv"
   "srv/SetGoalFromImage.srv"
+  "srv/Calibrate.srv"
   "action/PushToGoal.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs sensor_msgs
 )

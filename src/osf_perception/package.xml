@@ -17,6 +17,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-torch</exec_depend>
+  <!-- pycolmap (COLMAP) has no rosdep key: it comes from requirements.txt (PyPI) -->
 
   <test_depend>python3-pytest</test_depend>
 

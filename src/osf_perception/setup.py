@@ -24,6 +24,8 @@ setup(
             "train_kiloosf = osf_perception.kiloosf.training:main",
             "camera_ingest = osf_perception.nodes.camera_ingest:main",
             "estimator = osf_perception.nodes.estimator:main",
+            "calibrator = osf_perception.nodes.calibrator:main",
+            "calibrate_cameras = osf_perception.calibration.calibrate:main",
         ],
     },
 )

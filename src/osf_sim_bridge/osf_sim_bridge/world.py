@@ -9,9 +9,11 @@ the same states bit for bit (each reset rebuilds the simulation from nothing).
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pybullet as pb
 
@@ -66,12 +68,17 @@ class World:
         self._pusher: int | None = None
         self._target = np.zeros(2)
         self._active_steps = 0  # physics steps since the reset's settling
+        self._decals: list[tuple[Path, Path, np.ndarray]] = []
+        self._files: tempfile.TemporaryDirectory | None = None
 
     # --- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
         if self.client is not None and pb.isConnected(self.client):
             pb.disconnect(self.client)
         self.client = None
+        if self._files is not None:
+            self._files.cleanup()
+            self._files = None
 
     def __enter__(self) -> World:
         return self
@@ -100,6 +107,8 @@ class World:
         self._pusher = None
         if pusher_xy is not None:
             self._pusher = self._build_pusher(np.asarray(pusher_xy, dtype=float))
+        for decal in self._decals:
+            self._build_decal(*decal)
         for _ in range(cfg.settle_steps if settle_steps is None else settle_steps):
             self._physics_step(np.zeros(2))
         self._active_steps = 0
@@ -113,6 +122,42 @@ class World:
         pb.changeDynamics(table, -1, lateralFriction=self.config.table_friction,
                           physicsClientId=c)
         return table
+
+    def add_decal(self, image: np.ndarray, size: tuple[float, float],
+                  table_from_decal: np.ndarray) -> None:
+        """A flat printed rectangle, visual only and kept across resets: a marker board or a
+        tablecloth for calibration scenes. The decal frame is the image's: x along its columns,
+        y down its rows, origin at its top-left corner, ``size`` (width, height) metres; lying
+        face up, that frame is turned half a turn about x from the table's."""
+        image = np.asarray(image, dtype=np.uint8)
+        if image.ndim != 3 or image.shape[2] != 3:
+            raise ValueError(f"a decal image must be (H, W, 3) RGB, got shape {image.shape}")
+        if self._files is None:
+            self._files = tempfile.TemporaryDirectory(prefix="osf-decals-")
+        folder = Path(self._files.name)
+        k = len(self._decals)
+        texture, mesh = folder / f"decal_{k}.png", folder / f"decal_{k}.obj"
+        cv2.imwrite(str(texture), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+        w, h = size
+        # Two faces (both windings), so the decal shows whichever side faces the camera.
+        mesh.write_text(
+            f"v 0 0 0\nv {w} 0 0\nv {w} {h} 0\nv 0 {h} 0\n"
+            "vt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\nvn 0 0 -1\nvn 0 0 1\n"
+            "f 1/1/1 3/3/1 2/2/1\nf 1/1/1 4/4/1 3/3/1\n"
+            "f 1/1/2 2/2/2 3/3/2\nf 1/1/2 3/3/2 4/4/2\n")
+        decal = (mesh, texture, np.asarray(table_from_decal, dtype=float).reshape(7))
+        self._decals.append(decal)
+        self._build_decal(*decal)
+
+    def _build_decal(self, mesh: Path, texture: Path, pose: np.ndarray) -> int:
+        c = self.client
+        vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(mesh), physicsClientId=c)
+        body = pb.createMultiBody(0, -1, vis, basePosition=list(pose[:3]),
+                                  baseOrientation=list(pose[3:]), physicsClientId=c)
+        tex = pb.loadTexture(str(texture), physicsClientId=c)
+        pb.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1],
+                             physicsClientId=c)
+        return body
 
     def _build_object(self, spec: ObjectSpec, pose: np.ndarray) -> int:
         c = self.client
