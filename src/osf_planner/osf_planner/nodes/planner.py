@@ -155,20 +155,32 @@ class Planner(Node):
             self._advance()
 
     def _watchdog(self) -> None:
-        with self._lock:
-            if self.episode is None or self.episode.done.is_set():
-                return
-            now = time.monotonic()
-            if now - self.scene_time > self.scene_timeout:
-                if not self._stopped_for_staleness:
-                    self.get_logger().warning(f"no fresh scene for {self.scene_timeout} s: "
-                                              "stopping the pusher")
-                    self._stopped_for_staleness = True
-                # Repeated while stale: a lock-step world answers each with a fresh scene,
-                # and one stop may be lost while the topic is still being discovered.
-                if now - self._last_stop >= self.scene_timeout:
-                    self._last_stop = now
-                    self.stop_pusher()
+        """Stop the pusher on a stale scene. Never waits for the lock: while a scene is
+        being planned on it is fresh, and a timer callback blocked here would hold one of
+        the executor's threads every period until none is left, after which the executor
+        spins on the ready timer and starves the planning of the GIL (seen: 40-70 s per
+        action)."""
+        if not self._lock.acquire(blocking=False):
+            return
+        try:
+            self._check_staleness()
+        finally:
+            self._lock.release()
+
+    def _check_staleness(self) -> None:
+        if self.episode is None or self.episode.done.is_set():
+            return
+        now = time.monotonic()
+        if now - self.scene_time > self.scene_timeout:
+            if not self._stopped_for_staleness:
+                self.get_logger().warning(f"no fresh scene for {self.scene_timeout} s: "
+                                          "stopping the pusher")
+                self._stopped_for_staleness = True
+            # Repeated while stale: a lock-step world answers each with a fresh scene,
+            # and one stop may be lost while the topic is still being discovered.
+            if now - self._last_stop >= self.scene_timeout:
+                self._last_stop = now
+                self.stop_pusher()
 
     def _matched(self, scene: conv.SceneArrays, goal: conv.SceneArrays):
         """The scene's rows in the goal's object order."""
