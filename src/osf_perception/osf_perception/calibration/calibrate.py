@@ -31,7 +31,12 @@ from osf_interfaces.calibration_file import (
 from osf_perception.calibration.align import AlignmentError, fit_similarity
 from osf_perception.calibration.board import CharucoTarget, TargetError
 from osf_perception.calibration.intrinsics import IntrinsicsError, calibrate_intrinsics
-from osf_perception.calibration.pnp import PnPError, solve_pnp
+from osf_perception.calibration.pnp import (
+    PnPError,
+    extrinsics_from_camera_pose,
+    reprojection_rms_px,
+    solve_pnp,
+)
 from osf_perception.calibration.sfm import SfMError, image_files, reconstruct
 
 ROUTES = ("pnp", "sfm")
@@ -88,17 +93,12 @@ def _rig_image(images: dict[str, np.ndarray], name: str, folder: Path) -> str:
 def board_rms_px(target: CharucoTarget, image: np.ndarray, intrinsics: Intrinsics,
                  table_from_camera: np.ndarray) -> float:
     """Reprojection RMS of the board's corners under a pose (-1 when the board is not seen)."""
-    from scipy.spatial.transform import Rotation
-
     try:
         det = target.detect(image)
     except TargetError:
         return -1.0
-    r = Rotation.from_quat(table_from_camera[3:]).inv()
-    rvec, tvec = r.as_rotvec(), -r.apply(table_from_camera[:3])
-    projected, _ = cv2.projectPoints(det.table_points, rvec, tvec, intrinsics.k, intrinsics.d)
-    return float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - det.image_points) ** 2,
-                                        axis=1))))
+    return reprojection_rms_px(det.table_points, det.image_points, intrinsics,
+                               *extrinsics_from_camera_pose(table_from_camera))
 
 
 def calibrate(folder: str | Path, rig: list[tuple[str, Intrinsics | None]],

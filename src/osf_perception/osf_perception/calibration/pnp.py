@@ -35,6 +35,20 @@ def camera_pose_from_extrinsics(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarra
     return np.concatenate([position, r.inv().as_quat()])
 
 
+def extrinsics_from_camera_pose(table_from_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """table-from-camera [x, y, z, qx, qy, qz, qw] -> OpenCV's camera-from-table (rvec, tvec)."""
+    pose = np.asarray(table_from_camera, dtype=float)
+    r = Rotation.from_quat(pose[3:]).inv()
+    return r.as_rotvec(), -r.apply(pose[:3])
+
+
+def reprojection_rms_px(table_points: np.ndarray, image_points: np.ndarray,
+                        intrinsics: Intrinsics, rvec: np.ndarray, tvec: np.ndarray) -> float:
+    projected, _ = cv2.projectPoints(table_points, rvec, tvec, intrinsics.k, intrinsics.d)
+    return float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - image_points) ** 2,
+                                        axis=1))))
+
+
 def solve_pnp(table_points: np.ndarray, image_points: np.ndarray, intrinsics: Intrinsics,
               min_inliers: int = 6, max_rms_px: float = 2.0, ransac_px: float = 3.0,
               where: str = "camera") -> PnPResult:
@@ -54,8 +68,7 @@ def solve_pnp(table_points: np.ndarray, image_points: np.ndarray, intrinsics: In
                        f"points agree on ({n} did)")
     idx = inliers.reshape(-1)
     rvec, tvec = cv2.solvePnPRefineLM(obj[idx], img[idx], k, d, rvec, tvec)
-    projected, _ = cv2.projectPoints(obj[idx], rvec, tvec, k, d)
-    rms = float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - img[idx]) ** 2, axis=1))))
+    rms = reprojection_rms_px(obj[idx], img[idx], intrinsics, rvec, tvec)
     if not np.isfinite(rms) or rms > max_rms_px:
         raise PnPError(f"{where}: the PnP pose reprojects with {rms:.2f} px RMS, over the "
                        f"{max_rms_px} px allowed")
