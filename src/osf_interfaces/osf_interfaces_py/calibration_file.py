@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -49,8 +50,6 @@ def _camera(entry: dict, where: str) -> CameraArrays:
         name = str(entry["camera_name"])
         width, height = int(entry["image_width"]), int(entry["image_height"])
         pose = entry["table_from_camera"]
-        position = np.asarray(pose["position"], dtype=np.float64).reshape(3)
-        orientation = np.asarray(pose["orientation"], dtype=np.float64).reshape(4)
     except KeyError as err:
         raise CalibrationFileError(f"{where}: missing field {err}") from None
     except (TypeError, ValueError) as err:
@@ -61,9 +60,8 @@ def _camera(entry: dict, where: str) -> CameraArrays:
     model = entry.get("distortion_model", "plumb_bob")
     if model not in ("plumb_bob", "rational_polynomial"):
         raise CalibrationFileError(f"{where}: unsupported distortion_model {model!r}")
+    table_from_camera = _pose(pose, f"{where}: table_from_camera")
     try:
-        table_from_camera = checked_pose(np.concatenate([position, orientation]),
-                                                "table_from_camera")
         intrinsics = Intrinsics(width, height, k, d)
     except ConversionError as err:
         raise CalibrationFileError(f"{where}: {err}") from None
@@ -71,21 +69,55 @@ def _camera(entry: dict, where: str) -> CameraArrays:
                         float(entry.get("reprojection_error_px", -1.0)))
 
 
-def load_calibration(path: str | os.PathLike) -> list[CameraArrays]:
-    """Every camera of the file at ``path``, in file order."""
-    path = Path(path)
+def _read(path: Path, key: str) -> dict:
+    """The YAML mapping of a calibration file that must hold ``key``, version checked."""
     if not path.is_file():
         raise CalibrationFileError(f"calibration file {path} does not exist")
     try:
         doc = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise CalibrationFileError(f"calibration file {path} is not valid YAML: {err}") from None
-    if not isinstance(doc, dict) or "cameras" not in doc:
-        raise CalibrationFileError(f"calibration file {path} has no 'cameras' list")
+    if not isinstance(doc, dict) or key not in doc:
+        raise CalibrationFileError(f"calibration file {path} has no {key!r} entry")
     if doc.get("format_version", FORMAT_VERSION) != FORMAT_VERSION:
         raise CalibrationFileError(
             f"calibration file {path} has format_version {doc['format_version']}, "
             f"this code reads {FORMAT_VERSION}")
+    return doc
+
+
+def _pose(entry, where: str) -> np.ndarray:
+    try:
+        position = np.asarray(entry["position"], dtype=np.float64).reshape(3)
+        orientation = np.asarray(entry["orientation"], dtype=np.float64).reshape(4)
+        return checked_pose(np.concatenate([position, orientation]), where)
+    except KeyError as err:
+        raise CalibrationFileError(f"{where}: missing field {err}") from None
+    except (TypeError, ValueError, ConversionError) as err:
+        raise CalibrationFileError(f"{where}: bad value: {err}") from None
+
+
+@dataclass(frozen=True)
+class RobotMount:
+    """Where a robot arm's base frame sits on the table."""
+    robot_model: str
+    table_from_base: np.ndarray  # [x, y, z, qx, qy, qz, qw]
+
+
+def load_robot_mount(path: str | os.PathLike) -> RobotMount:
+    """The arm's mount file (``calib/README.md``): robot model and table-from-base pose."""
+    path = Path(path)
+    doc = _read(path, "table_from_base")
+    model = doc.get("robot_model")
+    if not isinstance(model, str) or not model:
+        raise CalibrationFileError(f"calibration file {path}: missing field 'robot_model'")
+    return RobotMount(model, _pose(doc["table_from_base"], f"{path}: table_from_base"))
+
+
+def load_calibration(path: str | os.PathLike) -> list[CameraArrays]:
+    """Every camera of the file at ``path``, in file order."""
+    path = Path(path)
+    doc = _read(path, "cameras")
     cameras = [_camera(entry, f"{path}: camera {i}") for i, entry in enumerate(doc["cameras"])]
     names = [c.name for c in cameras]
     if not cameras or len(set(names)) != len(names):

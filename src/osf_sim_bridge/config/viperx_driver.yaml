@@ -1,0 +1,25 @@
+# Parameters of the viperx_driver node (descriptions: the node's declared parameters).
+/viperx_driver:
+  ros__parameters:
+    robot_name: vx300s        # /vx300s/arm_controller/joint_trajectory, /vx300s/joint_states
+    mount_file: ""            # "" = share/osf_sim_bridge/calib/vx300s_mount.yaml
+    trajectory_topic: ""
+    joint_states_topic: ""
+    mode: action              # or continuous
+    action_duration: 0.2083333333333333   # s, 50/240 (appendix section 8)
+    command_timeout: 0.2      # s, continuous mode
+    horizon: 0.2              # s, continuous mode
+    waypoint_dt: 0.02         # s
+    control_rate: 50.0        # Hz
+    max_speed: 0.5            # m/s, faster commands are refused
+    max_joint_speed: 2.5      # rad/s (the vx300s allows pi)
+    workspace: [-0.2, 0.2, -0.2, 0.2]    # m, tip box in the table frame
+    push_height: 0.005        # m
+    approach_height: 0.08     # m
+    transit_speed: 0.6        # rad/s
+    ready_xy: [0.0, 0.15]     # m
+    max_tracking_error: 0.05  # m
+    joint_state_timeout: 0.5  # s
+    tool_offset: [0.10, 0.0, 0.0]        # m, pusher tip in the end-effector frame
+    start_on_launch: true
+    sleep_on_shutdown: true

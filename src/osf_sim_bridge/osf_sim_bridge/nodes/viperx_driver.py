@@ -1,0 +1,266 @@
+"""viperx_driver: /pusher/cmd_vel in, joint trajectories to the vx300s's arm_controller out.
+
+The real-world twin of the pybullet bridge: the same /pusher/cmd_vel in and /pusher/state out
+(the tip, by forward kinematics of /<robot>/joint_states). On the first joint state it moves the
+arm slowly to the sleep pose and on to the ready pose, then takes commands; on shut-down it
+parks the arm in the sleep pose. Bad commands are refused with a logged reason, malformed
+joint states are ignored with a warning, and the node keeps serving; ~/stop halts the arm and
+refuses commands until ~/resume; ~/sleep parks it.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PointStamped, TwistStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
+from osf_sim_bridge.joint_trajectory import JointPath
+from osf_sim_bridge.pusher_driver import (
+    ASLEEP,
+    CommandRefused,
+    DriverConfig,
+    DriverError,
+    PusherDriver,
+)
+from osf_sim_bridge.vx300s import JOINT_NAMES, PusherKinematics, PusherTool
+
+
+def default_mount_file() -> str:
+    from ament_index_python.packages import get_package_share_directory
+
+    return str(Path(get_package_share_directory("osf_sim_bridge")) / "calib" /
+               "vx300s_mount.yaml")
+
+
+class ViperXDriver(Node):
+    def __init__(self):
+        super().__init__("viperx_driver")
+        config, kinematics = self._read_parameters()
+        self.driver = PusherDriver(kinematics, config, log=self._log)
+        self.driver.check_workspace()
+        robot = self.robot_name
+        self.trajectory_pub = self.create_publisher(
+            JointTrajectory, self.trajectory_topic or f"/{robot}/arm_controller/joint_trajectory",
+            10)
+        self.state_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
+        self.create_subscription(JointState, self.joint_states_topic or f"/{robot}/joint_states",
+                                 self._on_joint_state, 10)
+        self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
+        self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(Trigger, "~/resume", self._on_resume)
+        self.create_service(Trigger, "~/sleep", self._on_sleep)
+        self.create_timer(1.0 / self.control_rate, self._on_tick)
+        self._started = False
+        self.get_logger().info(
+            f"{config.mode} driver for {robot} (mount {self.mount_file}), workspace "
+            f"{config.workspace}, waiting for joint states")
+
+    # --- parameters ------------------------------------------------------------------------
+    def _read_parameters(self) -> tuple[DriverConfig, PusherKinematics]:
+        def declare(name, default, description):
+            return self.declare_parameter(
+                name, default, ParameterDescriptor(description=description)).value
+
+        d = DriverConfig()
+        self.robot_name = declare("robot_name", "vx300s", "Interbotix robot name: the "
+                                  "namespace of its arm_controller and joint_states")
+        self.mount_file = declare("mount_file", "", "robot mount file (calib/README.md); "
+                                  "empty = the installed vx300s_mount.yaml") or \
+            default_mount_file()
+        self.trajectory_topic = declare("trajectory_topic", "", "empty = /<robot_name>/"
+                                        "arm_controller/joint_trajectory")
+        self.joint_states_topic = declare("joint_states_topic", "", "empty = /<robot_name>/"
+                                          "joint_states")
+        self.control_rate = float(declare("control_rate", 50.0, "Hz of the watchdog and of "
+                                          "continuous-mode path updates"))
+        self.start_on_launch = bool(declare("start_on_launch", True, "on the first joint "
+                                            "state, move to sleep and then to the ready pose"))
+        self.sleep_on_shutdown = bool(declare("sleep_on_shutdown", True, "park the arm in "
+                                              "the sleep pose when the node is stopped"))
+        tool_offset = [float(v) for v in declare(
+            "tool_offset", [0.10, 0.0, 0.0], "pusher tip in the end-effector frame, m "
+            "(the pusher runs along the end-effector's x axis)")]
+        config = DriverConfig(
+            mode=declare("mode", d.mode, "action: each command is one action of "
+                         "action_duration, then hold; continuous: follow the latest command"),
+            action_duration=float(declare("action_duration", d.action_duration, "s")),
+            command_timeout=float(declare("command_timeout", d.command_timeout, "continuous "
+                                          "mode: stop when the last command is older, s")),
+            horizon=float(declare("horizon", d.horizon, "continuous mode: path length sent "
+                                  "ahead, s")),
+            waypoint_dt=float(declare("waypoint_dt", d.waypoint_dt, "s between trajectory "
+                                      "points")),
+            max_speed=float(declare("max_speed", d.max_speed, "pusher speed limit, m/s; "
+                                    "faster commands are refused")),
+            max_joint_speed=float(declare("max_joint_speed", d.max_joint_speed, "rad/s, at "
+                                          "most pi")),
+            workspace=tuple(float(v) for v in declare(
+                "workspace", list(d.workspace), "tip box in the table frame, [x_min, x_max, "
+                "y_min, y_max], m")),
+            push_height=float(declare("push_height", d.push_height, "tip above the table "
+                                      "while pushing, m")),
+            approach_height=float(declare("approach_height", d.approach_height, "tip height "
+                                          "of moves to and from pushing, m")),
+            transit_speed=float(declare("transit_speed", d.transit_speed, "fastest joint on "
+                                        "sleep and ready moves, rad/s")),
+            ready_xy=tuple(float(v) for v in declare("ready_xy", list(d.ready_xy), "where "
+                                                     "pushing starts, table frame, m")),
+            max_tracking_error=float(declare("max_tracking_error", d.max_tracking_error,
+                                             "halt when the tip is this far from the plan, m")),
+            joint_state_timeout=float(declare("joint_state_timeout", d.joint_state_timeout,
+                                              "halt when joint states are older, s")))
+        if not self.control_rate > 0:
+            raise ValueError(f"control_rate must be positive, got {self.control_rate}")
+        mount = load_robot_mount(self.mount_file)
+        if mount.robot_model != "vx300s":
+            raise ValueError(f"{self.mount_file} is for a {mount.robot_model!r}; this driver "
+                             "knows the vx300s only")
+        kinematics = PusherKinematics(conv.pose_to_matrix(mount.table_from_base),
+                                      PusherTool(offset=tuple(tool_offset)))
+        return config, kinematics
+
+    def _log(self, level: str, text: str) -> None:
+        logger = self.get_logger()
+        {"info": logger.info, "warning": logger.warning, "error": logger.error}[level](text)
+
+    # --- publishing ------------------------------------------------------------------------
+    def _send(self, path: JointPath | None) -> None:
+        if path is None:
+            return
+        times, positions = path.points_after(time.monotonic(), self.driver.config.waypoint_dt)
+        msg = JointTrajectory()  # a zero stamp: start on receipt
+        msg.joint_names = list(JOINT_NAMES)
+        for t, q in zip(times, positions, strict=True):
+            sec = int(t)
+            msg.points.append(JointTrajectoryPoint(
+                positions=[float(v) for v in q],
+                time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
+        self.trajectory_pub.publish(msg)
+
+    # --- callbacks -------------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            if len(msg.position) != len(msg.name):
+                raise CommandRefused(f"{len(msg.name)} names but {len(msg.position)} positions")
+            missing = [n for n in JOINT_NAMES if n not in msg.name]
+            if missing:
+                raise CommandRefused(f"missing joints {missing}")
+            q = np.array([msg.position[list(msg.name).index(n)] for n in JOINT_NAMES])
+            now = time.monotonic()
+            self._send(self.driver.joint_state(q, now))
+        except CommandRefused as err:
+            self.get_logger().warning(f"ignoring joint state: {err}", throttle_duration_sec=2.0)
+            return
+        if not self._started and self.start_on_launch:
+            self._started = True
+            self._try(lambda: self.driver.start(now), "start-up move")
+        tip = self.driver.tip()
+        state = PointStamped()
+        state.header.stamp = self.get_clock().now().to_msg()
+        state.header.frame_id = conv.TABLE_FRAME
+        state.point.x, state.point.y, state.point.z = (float(v) for v in tip)
+        self.state_pub.publish(state)
+
+    def _on_command(self, msg: TwistStamped) -> None:
+        t = msg.twist
+        v = np.array([t.linear.x, t.linear.y])
+        rest = np.array([t.linear.z, t.angular.x, t.angular.y, t.angular.z])
+        try:
+            if msg.header.frame_id not in ("", conv.TABLE_FRAME):
+                raise CommandRefused(f"commands are in the {conv.TABLE_FRAME!r} frame, this "
+                                     f"one is in {msg.header.frame_id!r}")
+            if not np.all(np.isfinite(rest)):
+                raise CommandRefused("the command holds NaN or inf in its other components")
+            if np.any(np.abs(rest) > 1e-9):
+                self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
+                                          "angular components", throttle_duration_sec=5.0)
+            self._send(self.driver.command(v, time.monotonic()))
+        except CommandRefused as err:
+            self.get_logger().warning(f"command refused: {err}", throttle_duration_sec=1.0)
+        except DriverError as err:
+            self.get_logger().error(f"command not executed: {err}")
+
+    def _on_tick(self) -> None:
+        try:
+            self._send(self.driver.tick(time.monotonic()))
+        except DriverError as err:
+            self.get_logger().error(f"{err}: halting the arm")
+            self._send(self.driver.stop(time.monotonic()))
+
+    def _try(self, make_path, what: str) -> bool:
+        try:
+            self._send(make_path())
+            return True
+        except DriverError as err:
+            self.get_logger().error(f"{what} refused: {err}")
+            return False
+
+    def _service(self, response: Trigger.Response, make_path, what: str):
+        response.success = self._try(make_path, what)
+        response.message = f"{what}: the arm is {self.driver.state}" if response.success else \
+            f"{what} refused; see the log"
+        return response
+
+    def _on_stop(self, request, response):
+        return self._service(response, lambda: self.driver.stop(time.monotonic()), "stop")
+
+    def _on_resume(self, request, response):
+        return self._service(response, lambda: self.driver.resume(time.monotonic()), "resume")
+
+    def _on_sleep(self, request, response):
+        return self._service(response, lambda: self.driver.sleep(time.monotonic()), "sleep")
+
+    # --- shut-down -------------------------------------------------------------------------
+    def park(self, timeout: float = 30.0) -> None:
+        """Send the arm to the sleep pose and wait (spinning) until it should be there."""
+        if self.driver.measured is None or self.driver.state == ASLEEP:
+            return
+        if not self._try(lambda: self.driver.sleep(time.monotonic()), "shut-down move"):
+            return
+        self.get_logger().info("parking the arm in the sleep pose")
+        deadline = min(self.driver.plan.end, time.monotonic() + timeout)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        while time.monotonic() < deadline and self.context.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.remove_node(self)
+
+
+def main(args=None):
+    # Our own SIGINT handling: the context must outlive Ctrl-C so the arm can be parked.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = ViperXDriver()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (CalibrationFileError, DriverError, ValueError, KeyError) as err:
+        print(f"viperx_driver: {err}", flush=True)
+        raise SystemExit(2) from None
+    finally:
+        if node is not None:
+            try:
+                if node.sleep_on_shutdown and rclpy.ok():
+                    node.park()
+            except KeyboardInterrupt:
+                pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

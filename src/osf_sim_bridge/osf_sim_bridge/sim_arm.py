@@ -1,0 +1,203 @@
+"""The ViperX 300 with its pusher in PyBullet, built from the same kinematic numbers as the driver.
+
+Simple link shapes (capsules and boxes along the links), no meshes: enough to push objects and to
+check the driver's kinematics against an independent forward model (PyBullet's own). The joints
+are position-controlled motors with PyBullet's joint limits set; ``SimulatedArm`` adds a
+joint_trajectory_controller in front of them and runs the whole arm in simulated time, so the
+driver can be exercised in the loop without ROS or hardware.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+from scipy.spatial.transform import Rotation
+
+from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryFollower
+from osf_sim_bridge.vx300s import (
+    HOME,
+    JOINT_NAMES,
+    JOINT_POINTS,
+    LOWER,
+    SCREW_AXES,
+    SLEEP_POSE,
+    UPPER,
+    PusherTool,
+)
+
+LINK_RADIUS = 0.03      # m, capsule radius of the arm's links
+LINK_MASS = 0.6         # kg per moving link
+MOTOR_FORCE = 200.0     # N m; strong enough that pushing objects barely deflects the arm
+POSITION_GAIN = 0.6
+VELOCITY_GAIN = 1.0
+TIP_LINK = 7            # link index of the pusher tip frame
+
+
+def _segment_shape(client, start, end, radius, rgba):
+    """Collision and visual capsules from ``start`` to ``end`` in a link's frame."""
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    d = end - start
+    length = float(np.linalg.norm(d))
+    align, _ = Rotation.align_vectors([d / length], [[0.0, 0.0, 1.0]])
+    frame = {"collisionFramePosition": ((start + end) / 2).tolist(),
+             "collisionFrameOrientation": align.as_quat().tolist()}
+    col = pb.createCollisionShape(pb.GEOM_CAPSULE, radius=radius, height=length,
+                                  physicsClientId=client, **frame)
+    vis = pb.createVisualShape(pb.GEOM_CAPSULE, radius=radius, length=length, rgbaColor=rgba,
+                               visualFramePosition=frame["collisionFramePosition"],
+                               visualFrameOrientation=frame["collisionFrameOrientation"],
+                               physicsClientId=client)
+    return col, vis
+
+
+class SimArm:
+    """A vx300s multibody mounted at ``table_from_base`` (4x4) in a PyBullet client."""
+
+    def __init__(self, client: int, table_from_base: np.ndarray, tool: PusherTool | None = None,
+                 q0=SLEEP_POSE, pusher_radius: float = 0.01):
+        self.client = client
+        self.tool = tool or PusherTool()
+        T = np.asarray(table_from_base, dtype=float)
+        grey, dark = [0.2, 0.2, 0.22, 1.0], [0.1, 0.1, 0.1, 1.0]
+        c = client
+        points = JOINT_POINTS
+        # Each link's frame sits on its joint's axis at zero, aligned with the base frame, so
+        # PyBullet's forward kinematics is the product of exponentials of the same screws.
+        ends = [points[1] - points[0], points[2] - points[1], points[3] - points[2],
+                points[4] - points[3], points[5] - points[4], HOME[:3, 3] - points[5]]
+        shapes = [_segment_shape(c, [0, 0, 0], e, LINK_RADIUS if i < 4 else 0.02, grey)
+                  for i, e in enumerate(ends)]
+        offset = np.asarray(self.tool.offset, dtype=float)
+        shapes.append(_segment_shape(c, [0, 0, 0], offset, pusher_radius, dark))
+        shapes.append((-1, -1))
+        parents = np.vstack([np.zeros(3), points])
+        positions = [points[i] - parents[i] for i in range(6)]
+        positions += [HOME[:3, 3] - points[5], offset]
+        base_col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=0.05, height=0.07,
+                                           collisionFramePosition=[0, 0, 0.035],
+                                           physicsClientId=c)
+        base_vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=0.05, length=0.07,
+                                        visualFramePosition=[0, 0, 0.035], rgbaColor=grey,
+                                        physicsClientId=c)
+        n = len(shapes)
+        self.body = pb.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=base_col, baseVisualShapeIndex=base_vis,
+            basePosition=T[:3, 3].tolist(),
+            baseOrientation=Rotation.from_matrix(T[:3, :3]).as_quat().tolist(),
+            linkMasses=[LINK_MASS] * 6 + [0.2, 0.01],
+            linkCollisionShapeIndices=[s[0] for s in shapes],
+            linkVisualShapeIndices=[s[1] for s in shapes],
+            linkPositions=[p.tolist() for p in positions],
+            linkOrientations=[[0, 0, 0, 1]] * n,
+            linkInertialFramePositions=[[0, 0, 0]] * n,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+            linkParentIndices=list(range(n)),
+            linkJointTypes=[pb.JOINT_REVOLUTE] * 6 + [pb.JOINT_FIXED] * 2,
+            linkJointAxis=[s[:3].tolist() for s in SCREW_AXES] + [[0, 0, 1]] * 2,
+            physicsClientId=c)
+        for j in range(6):
+            pb.changeDynamics(self.body, j, jointLowerLimit=float(LOWER[j]),
+                              jointUpperLimit=float(UPPER[j]), linearDamping=0.0,
+                              angularDamping=0.0, physicsClientId=c)
+        self.reset(q0)
+
+    def reset(self, q) -> None:
+        q = np.asarray(q, dtype=float).reshape(6)
+        for j in range(6):
+            pb.resetJointState(self.body, j, float(q[j]), 0.0, physicsClientId=self.client)
+        self.drive(q, np.zeros(6))
+
+    def drive(self, q, qd) -> None:
+        """Motor targets: positions and feed-forward velocities."""
+        pb.setJointMotorControlArray(
+            self.body, list(range(6)), pb.POSITION_CONTROL,
+            targetPositions=np.asarray(q, dtype=float).tolist(),
+            targetVelocities=np.asarray(qd, dtype=float).tolist(), forces=[MOTOR_FORCE] * 6,
+            positionGains=[POSITION_GAIN] * 6, velocityGains=[VELOCITY_GAIN] * 6,
+            physicsClientId=self.client)
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = pb.getJointStates(self.body, list(range(6)), physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def tip(self) -> np.ndarray:
+        """The pusher tip in the world (table) frame, from PyBullet's own kinematics."""
+        state = pb.getLinkState(self.body, TIP_LINK, computeForwardKinematics=1,
+                                physicsClientId=self.client)
+        return np.array(state[4])
+
+    def ignore_collisions_with(self, body: int) -> None:
+        """The arm stands on the table: its links never collide with the table top."""
+        for link in range(-1, TIP_LINK + 1):
+            pb.setCollisionFilterPair(self.body, body, link, -1, 0, physicsClientId=self.client)
+
+
+class SimulatedArm:
+    """The arm alone in its own PyBullet world, behind a joint_trajectory_controller, in
+    simulated time: ``send`` a path, ``advance`` the clock, read joint states and the tip."""
+
+    def __init__(self, table_from_base: np.ndarray, tool: PusherTool | None = None,
+                 q0=SLEEP_POSE, time_step: float = 1.0 / 240.0):
+        self.client = pb.connect(pb.DIRECT)
+        pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
+        pb.setPhysicsEngineParameter(fixedTimeStep=time_step, physicsClientId=self.client)
+        self.arm = SimArm(self.client, table_from_base, tool, q0)
+        self.controller = TrajectoryFollower(JOINT_NAMES, q0)
+        self.time_step = time_step
+        self.time = 0.0
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __enter__(self) -> SimulatedArm:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def send(self, path: JointPath, lead: float = 0.02) -> None:
+        """What the driver publishes, as the controller receives it now."""
+        times, positions = path.points_after(self.time, lead)
+        self.controller.accept(JOINT_NAMES, times, positions, self.time)
+
+    def step(self) -> None:
+        q, qd = self.controller.desired(self.time)
+        self.arm.drive(q, qd)
+        pb.stepSimulation(physicsClientId=self.client)
+        self.time += self.time_step
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.arm.joint_state()
+
+    def tip(self) -> np.ndarray:
+        return self.arm.tip()
+
+
+def run_in_loop(sim: SimulatedArm, driver, seconds: float, state_rate: float = 100.0,
+                control_rate: float = 50.0, latency: float = 0.0) -> np.ndarray:
+    """Run ``driver`` (a PusherDriver) against ``sim`` for ``seconds`` of simulated time, the
+    way the nodes run: joint states at ``state_rate``, the driver's tick at ``control_rate``,
+    every path sent arriving ``latency`` seconds later. Returns (steps, 4) rows of time and
+    the simulated tip (PyBullet's kinematics, not the driver's)."""
+    steps = int(round(seconds / sim.time_step))
+    state_every = max(1, int(round(1.0 / (state_rate * sim.time_step))))
+    tick_every = max(1, int(round(1.0 / (control_rate * sim.time_step))))
+    in_flight: list[tuple[float, JointPath]] = []
+    rows = np.zeros((steps, 4))
+
+    def send(path):
+        if path is not None:
+            in_flight.append((sim.time + latency, path))
+
+    for i in range(steps):
+        if i % state_every == 0:
+            send(driver.joint_state(sim.joint_state()[0], sim.time))
+        if i % tick_every == 0:
+            send(driver.tick(sim.time))
+        while in_flight and in_flight[0][0] <= sim.time + 1e-12:
+            sim.send(in_flight.pop(0)[1])
+        sim.step()
+        rows[i, 0], rows[i, 1:] = sim.time, sim.tip()
+    return rows

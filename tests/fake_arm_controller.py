@@ -1,0 +1,82 @@
+"""A stand-in for the vx300s's ros2_control: joint_trajectory_controller semantics in front of
+the simulated arm (osf_sim_bridge.sim_arm) in real time, publishing joint states.
+
+Run: fake_arm_controller.py [--robot vx300s] [--rate 100] [--start q1 ... q6] [--drop-states]
+(--drop-states stops publishing joint states after 3 s, to test the driver's watchdog on them).
+"""
+
+import argparse
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.calibration_file import load_robot_mount
+from osf_sim_bridge.joint_trajectory import TrajectoryError
+from osf_sim_bridge.sim_arm import SimulatedArm
+from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE
+
+from ros_harness import REPO
+
+
+class FakeArmController(Node):
+    def __init__(self, robot: str, rate: float, start, drop_after: float | None):
+        super().__init__("fake_arm_controller")
+        mount = load_robot_mount(REPO / "calib" / "vx300s_mount.yaml")
+        self.sim = SimulatedArm(conv.pose_to_matrix(mount.table_from_base), q0=start)
+        self.t0 = time.monotonic()
+        self.drop_after = drop_after
+        self.pub = self.create_publisher(JointState, f"/{robot}/joint_states", 10)
+        self.create_subscription(JointTrajectory, f"/{robot}/arm_controller/joint_trajectory",
+                                 self._on_trajectory, 10)
+        self.create_timer(1.0 / rate, self._on_tick)
+
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
+        try:
+            self.sim.controller.accept(msg.joint_names, times,
+                                       [list(p.positions) for p in msg.points], self.sim.time)
+        except TrajectoryError as err:
+            self.get_logger().warning(f"trajectory refused: {err}")
+
+    def _on_tick(self) -> None:
+        now = time.monotonic() - self.t0
+        while self.sim.time < now:
+            self.sim.step()
+        if self.drop_after is not None and now > self.drop_after:
+            return
+        q, qd = self.sim.joint_state()
+        msg = JointState(name=list(JOINT_NAMES), position=q.tolist(), velocity=qd.tolist())
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub.publish(msg)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--robot", default="vx300s")
+    parser.add_argument("--rate", type=float, default=100.0)
+    parser.add_argument("--start", type=float, nargs=6, default=list(SLEEP_POSE))
+    parser.add_argument("--drop-states", action="store_true")
+    args = parser.parse_args()
+    rclpy.init()
+    node = None
+    try:
+        node = FakeArmController(args.robot, args.rate, np.array(args.start),
+                                 3.0 if args.drop_states else None)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.sim.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,137 @@
+"""vx300s kinematics, the joint-trajectory follower and the arm's mount file, without ROS."""
+
+import numpy as np
+import pytest
+import yaml
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
+from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryError, TrajectoryFollower
+from osf_sim_bridge.sim_arm import SimulatedArm
+from osf_sim_bridge.vx300s import (
+    HOME,
+    JOINT_NAMES,
+    LOWER,
+    SLEEP_POSE,
+    UPPER,
+    IKError,
+    PusherKinematics,
+    forward_kinematics,
+    space_jacobian,
+    within_limits,
+)
+
+from ros_harness import REPO
+
+MOUNT_FILE = REPO / "calib" / "vx300s_mount.yaml"
+
+
+@pytest.fixture(scope="module")
+def kinematics():
+    mount = load_robot_mount(MOUNT_FILE)
+    return PusherKinematics(conv.pose_to_matrix(mount.table_from_base))
+
+
+def test_fk_at_home_is_the_home_pose():
+    np.testing.assert_allclose(forward_kinematics(np.zeros(6)), HOME, atol=1e-12)
+
+
+def test_fk_agrees_with_pybullets_own_model_of_the_arm(kinematics):
+    rng = np.random.default_rng(0)
+    with SimulatedArm(kinematics.table_from_base) as sim:
+        for _ in range(10):
+            q = rng.uniform(LOWER, UPPER)
+            sim.arm.reset(q)
+            np.testing.assert_allclose(sim.tip(), kinematics.tip(q), atol=1e-6)
+
+
+def test_space_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    q = rng.uniform(LOWER, UPPER) * 0.7
+    J, T = space_jacobian(q)
+    eps = 1e-6
+    for i in range(6):
+        dq = np.zeros(6)
+        dq[i] = eps
+        dT = (forward_kinematics(q + dq) - forward_kinematics(q - dq)) / (2 * eps)
+        twist = dT @ np.linalg.inv(T)  # [w]x and v of the space twist
+        w = np.array([twist[2, 1], twist[0, 2], twist[1, 0]])
+        np.testing.assert_allclose(J[:3, i], w, atol=1e-6)
+        np.testing.assert_allclose(J[3:, i], twist[:3, 3], atol=1e-6)
+
+
+@pytest.mark.parametrize("height", [0.005, 0.08])
+def test_ik_then_fk_returns_the_target_over_the_table(kinematics, height):
+    seed = np.array([0.0, 0.0, 0.5, 0.0, 1.0, 0.0])
+    worst = 0.0
+    for x in np.linspace(-0.2, 0.2, 9):
+        for y in np.linspace(-0.2, 0.2, 9):
+            target = np.array([x, y, height])
+            q = kinematics.solve(target, seed)
+            assert within_limits(q)
+            worst = max(worst, float(np.linalg.norm(kinematics.tip(q) - target)))
+            assert kinematics.tilt(q) < np.radians(0.5)
+            seed = q
+    assert worst < 1e-3
+
+
+def test_ik_refuses_what_it_cannot_reach(kinematics):
+    seed = np.array([0.0, 0.0, 0.5, 0.0, 1.0, 0.0])
+    with pytest.raises(IKError, match="out of reach"):
+        kinematics.solve([0.0, -0.5, 0.005], seed)  # 0.8 m from the base
+    with pytest.raises(IKError, match="finite"):
+        kinematics.solve([np.nan, 0.0, 0.005], seed)
+
+
+def test_follower_replaces_paths_from_where_the_old_one_had_got_to():
+    follower = TrajectoryFollower(JOINT_NAMES, np.zeros(6))
+    follower.accept(JOINT_NAMES, [1.0], [np.ones(6)], now=0.0)
+    np.testing.assert_allclose(follower.desired(0.5)[0], 0.5)
+    np.testing.assert_allclose(follower.desired(0.5)[1], 1.0)  # rad/s
+    # A new path at t = 0.5, in another joint order: starts at 0.5, reaches 0 at t = 1.5.
+    names = list(reversed(JOINT_NAMES))
+    follower.accept(names, [1.0], [np.zeros(6)], now=0.5)
+    np.testing.assert_allclose(follower.desired(1.0)[0], 0.25)
+    np.testing.assert_allclose(follower.desired(9.0)[0], 0.0)  # the last point is held
+    for bad, why in [((JOINT_NAMES[:5], [1.0], [np.ones(5)]), "do not match"),
+                     ((JOINT_NAMES, [1.0, 0.5], [np.ones(6)] * 2), "strictly increase"),
+                     ((JOINT_NAMES, [1.0], [np.full(6, np.nan)]), "NaN"),
+                     ((JOINT_NAMES, [-1.0], [np.ones(6)]), "negative")]:
+        with pytest.raises(TrajectoryError, match=why):
+            follower.accept(*bad, now=2.0)
+    np.testing.assert_allclose(follower.desired(9.0)[0], 0.0)  # refused whole; old one kept
+
+
+def test_path_points_after_now_as_a_trajectory_carries_them():
+    path = JointPath([1.0, 2.0, 3.0], np.arange(18.0).reshape(3, 6))
+    times, q = path.points_after(1.5, lead=0.02)
+    np.testing.assert_allclose(times, [0.5, 1.5])
+    np.testing.assert_allclose(q, path.positions[1:])
+    times, q = path.points_after(5.0, lead=0.02)  # over: hold its end
+    np.testing.assert_allclose(times, [0.02])
+    np.testing.assert_allclose(q[0], path.positions[-1])
+
+
+def test_mount_file_loads_and_bad_ones_are_named(tmp_path):
+    mount = load_robot_mount(MOUNT_FILE)
+    assert mount.robot_model == "vx300s"
+    np.testing.assert_allclose(mount.table_from_base[:3], [0.0, 0.30, 0.0])
+    with pytest.raises(CalibrationFileError, match="nope.yaml does not exist"):
+        load_robot_mount(tmp_path / "nope.yaml")
+    doc = yaml.safe_load(MOUNT_FILE.read_text())
+    for edit, why in [(lambda d: d.pop("robot_model"), "robot_model"),
+                      (lambda d: d["table_from_base"].pop("position"), "'position'"),
+                      (lambda d: d["table_from_base"].update(orientation=[0, 0, 0, 0]),
+                       "zero quaternion"),
+                      (lambda d: d["table_from_base"].update(position=[0, float("nan"), 0]),
+                       "NaN")]:
+        broken = yaml.safe_load(yaml.safe_dump(doc))
+        edit(broken)
+        path = tmp_path / "mount.yaml"
+        path.write_text(yaml.safe_dump(broken))
+        with pytest.raises(CalibrationFileError, match=why):
+            load_robot_mount(path)
+
+
+def test_sleep_pose_is_within_the_limits():
+    assert within_limits(SLEEP_POSE)
