@@ -133,8 +133,13 @@ class ViperXDriver(Node):
         return config, kinematics
 
     def _log(self, level: str, text: str) -> None:
-        logger = self.get_logger()
-        {"info": logger.info, "warning": logger.warning, "error": logger.error}[level](text)
+        # One call per severity: rclpy refuses one call site logging at several.
+        if level == "error":
+            self.get_logger().error(text)
+        elif level == "warning":
+            self.get_logger().warning(text, throttle_duration_sec=1.0)
+        else:
+            self.get_logger().info(text)
 
     # --- publishing ------------------------------------------------------------------------
     def _send(self, path: JointPath | None) -> None:

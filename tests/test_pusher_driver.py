@@ -1,0 +1,208 @@
+"""The pusher driver in the loop with the simulated vx300s, in simulated time, without ROS."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from osf_interfaces import conversions as conv
+from osf_interfaces.calibration_file import load_robot_mount
+from osf_sim_bridge.pusher_driver import (
+    ASLEEP,
+    READY,
+    STOPPED,
+    CommandRefused,
+    DriverConfig,
+    DriverError,
+    PusherDriver,
+)
+from osf_sim_bridge.sim_arm import SimulatedArm, run_in_loop
+from osf_sim_bridge.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics
+
+from ros_harness import REPO
+
+# A start a little off the sleep pose, as an arm left by hand would be.
+START = SLEEP_POSE + np.array([0.2, 0.05, 0.0, 0.1, 0.0, 0.3])
+
+
+@pytest.fixture(scope="module")
+def kinematics():
+    mount = load_robot_mount(REPO / "calib" / "vx300s_mount.yaml")
+    return PusherKinematics(conv.pose_to_matrix(mount.table_from_base))
+
+
+def ready_arm(kinematics, config=None, start=START):
+    """A driver and simulated arm after the start-up move."""
+    config = config or DriverConfig()
+    logs = []
+    driver = PusherDriver(kinematics, config, log=lambda level, text: logs.append((level, text)))
+    sim = SimulatedArm(kinematics.table_from_base, q0=start)
+    run_in_loop(sim, driver, 0.05)
+    sim.send(driver.start(sim.time))
+    run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+    assert driver.state == READY
+    return driver, sim, logs
+
+
+def distance_to_line(points, origin, direction):
+    d = direction / np.linalg.norm(direction)
+    r = points[:, :2] - origin[:2]
+    return np.abs(r[:, 0] * d[1] - r[:, 1] * d[0])
+
+
+def test_start_up_goes_through_sleep_to_the_ready_pose(kinematics):
+    config = DriverConfig()
+    driver, sim, _ = ready_arm(kinematics, config)
+    with sim:
+        np.testing.assert_allclose(sim.tip(), [*config.ready_xy, config.push_height], atol=1e-3)
+        # It passed through the sleep pose, slowly, and never below the table.
+        path = driver.plan
+        assert path.max_speeds().max() <= config.transit_speed + 1e-9
+
+
+def test_straight_line_commands_move_the_tip_along_the_line(kinematics):
+    driver, sim, _ = ready_arm(kinematics)
+    with sim:
+        start = sim.tip()
+        v = np.array([0.12, -0.2])
+        rows = []
+        for _ in range(5):  # five actions, one command each
+            sim.send(driver.command(v, sim.time))
+            rows.append(run_in_loop(sim, driver, 50 / 240))
+        rows.append(run_in_loop(sim, driver, 0.3))
+        tips = np.vstack(rows)[:, 1:]
+        assert distance_to_line(tips, start, v).max() < 0.005
+        np.testing.assert_allclose(tips[-1, :2], start[:2] + v * 5 * 50 / 240, atol=0.005)
+        assert np.abs(tips[:, 2] - driver.config.push_height).max() < 0.005
+        # Held after the last action.
+        assert np.linalg.norm(tips[-1] - tips[-30]) < 1e-4
+
+
+def test_continuous_commands_stop_when_they_go_stale(kinematics):
+    config = DriverConfig(mode="continuous", command_timeout=0.2)
+    driver, sim, logs = ready_arm(kinematics, config)
+    with sim:
+        v = np.array([0.0, -0.25])
+        for _ in range(10):  # 20 Hz commands for 0.5 s
+            sim.send(driver.command(v, sim.time))
+            run_in_loop(sim, driver, 0.05)
+        last_command = sim.time
+        rows = run_in_loop(sim, driver, 1.0)
+        speed = np.linalg.norm(np.diff(rows[:, 1:], axis=0), axis=1) / sim.time_step
+        moving = rows[1:, 0][speed > 0.005]
+        assert moving.size and moving.max() - last_command < 0.3
+        assert any("no command" in text for _, text in logs)
+
+
+def test_workspace_edges_clip_the_path(kinematics):
+    config = DriverConfig()
+    driver, sim, logs = ready_arm(kinematics, config)
+    with sim:
+        rows = []
+        for _ in range(12):  # 0.4 m/s toward -y for 1 m: the box ends at y = -0.2
+            sim.send(driver.command([0.0, -0.4], sim.time))
+            rows.append(run_in_loop(sim, driver, 50 / 240))
+        tips = np.vstack(rows)[:, 1:]
+        x0, x1, y0, y1 = config.workspace
+        assert tips[:, 1].min() > y0 - 0.001
+        assert tips[-1, 1] == pytest.approx(y0, abs=0.002)
+        assert any("workspace" in text for _, text in logs)
+
+
+def test_joint_speed_limit_slows_the_path_down(kinematics):
+    config = DriverConfig(max_joint_speed=0.6, transit_speed=0.3)
+    driver, sim, logs = ready_arm(kinematics, config)
+    with sim:
+        path = driver.command([0.0, -0.45], sim.time)
+        assert path.max_speeds().max() <= 0.6 + 1e-9
+        assert path.end - path.start > 50 / 240  # the line takes longer than one action
+        assert any("slowed" in text for _, text in logs)
+        sim.send(path)
+        rows = run_in_loop(sim, driver, path.end - sim.time + 0.1)
+        joints = np.array([sim.joint_state()[0]])
+        assert np.all(joints >= LOWER) and np.all(joints <= UPPER)
+        np.testing.assert_allclose(rows[-1, 2] - rows[0, 2], -0.45 * 50 / 240, atol=0.005)
+
+
+@pytest.mark.parametrize("velocity,why", [
+    ([math.nan, 0.0], "finite"), ([0.0, math.inf], "finite"), ([0.4, 0.4], "over the"),
+    ([0.1], "finite"),
+])
+def test_bad_commands_are_refused_and_never_executed(kinematics, velocity, why):
+    driver, sim, _ = ready_arm(kinematics)
+    with sim:
+        plan = driver.plan
+        with pytest.raises(CommandRefused, match=why):
+            driver.command(velocity, sim.time)
+        assert driver.plan is plan and driver.state == READY
+
+
+def test_commands_wait_for_the_start_up_and_stop_latches(kinematics):
+    driver = PusherDriver(kinematics)
+    with pytest.raises(CommandRefused, match="waiting"):
+        driver.command([0.1, 0.0], 0.0)
+    with pytest.raises(DriverError, match="no joint state"):
+        driver.start(0.0)
+    driver, sim, _ = ready_arm(kinematics)
+    with sim:
+        sim.send(driver.command([0.2, 0.0], sim.time))
+        run_in_loop(sim, driver, 0.05)
+        sim.send(driver.stop(sim.time))
+        halted = run_in_loop(sim, driver, 0.3)[:, 1:]
+        assert driver.state == STOPPED
+        assert np.linalg.norm(halted[-1] - halted[20]) < 1e-4  # stopped, within 0.1 s
+        with pytest.raises(CommandRefused, match="stopped"):
+            driver.command([0.2, 0.0], sim.time)
+        sim.send(driver.resume(sim.time))  # at the push height in the workspace: at once
+        assert driver.state == READY
+        sim.send(driver.command([0.2, 0.0], sim.time))
+        moved = run_in_loop(sim, driver, 0.3)[:, 1:]
+        assert moved[-1, 0] - halted[-1, 0] == pytest.approx(0.2 * 50 / 240, abs=0.003)
+
+
+def test_sleep_parks_the_arm_and_resume_brings_it_back(kinematics):
+    driver, sim, _ = ready_arm(kinematics)
+    with sim:
+        sim.send(driver.sleep(sim.time))
+        rows = run_in_loop(sim, driver, driver.plan.end - sim.time + 0.3)
+        assert driver.state == ASLEEP
+        np.testing.assert_allclose(sim.joint_state()[0], SLEEP_POSE, atol=0.01)
+        assert rows[:, 3].min() > 0.0  # the tip never went below the table
+        sim.send(driver.resume(sim.time))
+        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+        assert driver.state == READY
+
+
+def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
+    driver, sim, logs = ready_arm(kinematics)
+    with sim:
+        far = sim.joint_state()[0] + np.array([0.5, 0, 0, 0, 0, 0])
+        halt = driver.joint_state(far, sim.time)  # 7 cm from where it was sent
+        assert halt is not None and driver.state == STOPPED
+        assert any("blocked" in text for _, text in logs)
+    driver, sim, logs = ready_arm(kinematics)
+    with sim:
+        t = sim.time + driver.config.joint_state_timeout + 0.05  # no state since
+        halt = driver.tick(t)
+        assert halt is not None and driver.state == STOPPED
+        with pytest.raises(CommandRefused):
+            driver.command([0.1, 0.0], t)
+
+
+def test_unsafe_set_ups_are_refused(kinematics):
+    with pytest.raises(ValueError, match="max_joint_speed"):
+        DriverConfig(max_joint_speed=4.0)
+    with pytest.raises(ValueError, match="mode"):
+        DriverConfig(mode="teleport")
+    with pytest.raises(ValueError, match="push_height"):
+        DriverConfig(push_height=-0.01)
+    far = replace(DriverConfig(), workspace=(-0.5, 0.5, -0.5, 0.5))
+    with pytest.raises(DriverError, match="not all reachable"):
+        PusherDriver(kinematics, far).check_workspace(points_per_side=3)
+    # An arm left with the pusher down at the table's edge would sweep it through the table.
+    under = SLEEP_POSE + np.array([0.0, 0.3, 0.3, 0.0, 0.3, 0.0])
+    driver = PusherDriver(kinematics)
+    driver.joint_state(under, 0.0)
+    with pytest.raises(DriverError, match="below the table"):
+        driver.start(0.0)

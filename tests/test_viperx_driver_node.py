@@ -1,0 +1,166 @@
+"""viperx_driver, run as its installed executable against a fake arm_controller (the simulated
+vx300s behind joint_trajectory_controller semantics), driven over ROS."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from geometry_msgs.msg import PointStamped, TwistStamped
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE
+
+from ros_harness import REPO, NodeProcess, call_service, executable, python_script, spin_until
+
+READY = np.array([0.0, 0.15, 0.005])
+FAKE_CONTROLLER = REPO / "tests" / "fake_arm_controller.py"
+
+
+class Arm:
+    """Records /pusher/state and the fake arm's joint states; publishes commands."""
+
+    def __init__(self, node):
+        self.node = node
+        self.states: list[tuple[float, np.ndarray]] = []
+        self.joints = None
+        node.create_subscription(PointStamped, "/pusher/state", self._on_state, 50)
+        node.create_subscription(JointState, "/vx300s/joint_states", self._on_joints, 10)
+        self.cmd = node.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
+        self.bad_joints = node.create_publisher(JointState, "/vx300s/joint_states", 10)
+
+    def _on_state(self, msg):
+        self.states.append((time.monotonic(), np.array([msg.point.x, msg.point.y,
+                                                        msg.point.z])))
+
+    def _on_joints(self, msg):
+        if list(msg.name) == list(JOINT_NAMES) and len(msg.position) == 6:
+            self.joints = np.array(msg.position)
+
+    def tip(self):
+        return self.states[-1][1] if self.states else np.full(3, np.nan)
+
+    def wait_ready(self, timeout=40.0):
+        spin_until(self.node, lambda: np.linalg.norm(self.tip() - READY) < 0.002, timeout,
+                   "the ready pose")
+        self.spin_for(0.3)
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        spin_until(self.node, lambda: time.monotonic() >= end, seconds + 5, "time to pass")
+
+    def push(self, vx, vy, frame="table", wz=0.0):
+        msg = TwistStamped()
+        msg.header.frame_id = frame
+        msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z = vx, vy, wz
+        self.cmd.publish(msg)
+
+
+@pytest.fixture
+def arm_rig(ros_context, request):
+    """(Arm, driver process, node) with the fake controller and the driver running."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("driver_test", context=context)
+    params = getattr(request, "param", [])
+    driver = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args",
+              *[a for p in params for a in ("-p", p)]]
+    with NodeProcess(python_script(FAKE_CONTROLLER), domain_id), \
+            NodeProcess(driver, domain_id) as proc:
+        try:
+            arm = Arm(node)
+            arm.wait_ready()
+            yield arm, proc, node
+        finally:
+            node.destroy_node()
+
+
+def distance_to_line(points, origin, direction):
+    d = direction / np.linalg.norm(direction)
+    r = points[:, :2] - origin[:2]
+    return np.abs(r[:, 0] * d[1] - r[:, 1] * d[0])
+
+
+@pytest.mark.parametrize("arm_rig", [["mode:=continuous", "command_timeout:=0.2"]],
+                         indirect=True)
+def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
+    arm, proc, _ = arm_rig
+    start = arm.tip().copy()
+    v = np.array([0.1, -0.15])
+    first = len(arm.states)
+    for _ in range(20):  # 20 Hz for 1 s, then silence
+        arm.push(*v)
+        arm.spin_for(0.05)
+    last_command = time.monotonic()
+    arm.spin_for(1.0)
+    stamps = np.array([t for t, _ in arm.states[first:]])
+    tips = np.array([p for _, p in arm.states[first:]])
+    assert distance_to_line(tips, start, v).max() < 0.005
+    assert np.abs(tips[:, 2] - READY[2]).max() < 0.005
+    travelled = (tips[-1, :2] - start[:2]) @ v / np.linalg.norm(v)
+    assert 0.9 * np.linalg.norm(v) < travelled < 1.4 * np.linalg.norm(v)
+    steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
+    last_motion = stamps[1:][steps > 1e-4].max()
+    assert last_motion - last_command < 0.3  # the watchdog stopped the arm
+    # Stopping the node parks the arm in the sleep pose, slowly.
+    assert proc.stop(timeout=30) == 0
+    spin_until(arm.node, lambda: arm.joints is not None and np.abs(
+        arm.joints - SLEEP_POSE).max() < 0.02, 15, "the sleep pose")
+
+
+def test_bad_input_is_refused_the_node_lives_and_stop_latches(arm_rig):
+    arm, proc, node = arm_rig
+    start = arm.tip().copy()
+    arm.push(math.nan, 0.0)
+    arm.push(0.0, math.inf)
+    arm.push(0.6, 0.0)              # over the 0.5 m/s limit
+    arm.push(0.1, 0.0, frame="map")  # not the table frame
+    arm.push(0.1, 0.0, wz=math.nan)
+    arm.bad_joints.publish(JointState(name=list(JOINT_NAMES), position=[0.0] * 5))
+    arm.bad_joints.publish(JointState(name=list(JOINT_NAMES), position=[math.nan] * 6))
+    arm.bad_joints.publish(JointState(name=["waist"], position=[0.0]))
+    arm.spin_for(0.6)
+    np.testing.assert_allclose(arm.tip(), start, atol=5e-4)  # nothing was executed
+    assert proc.proc.poll() is None
+
+    arm.push(0.1, 0.0)  # one action
+    arm.spin_for(0.5)
+    np.testing.assert_allclose(arm.tip()[:2] - start[:2], [0.1 * 50 / 240, 0.0], atol=0.003)
+
+    for _ in range(6):  # toward -y past the workspace edge at -0.2: clipped there
+        arm.push(0.0, -0.4)
+        arm.spin_for(0.25)
+    arm.spin_for(0.2)
+    ys = np.array([p[1] for _, p in arm.states])
+    assert ys.min() > -0.201 and arm.tip()[1] == pytest.approx(-0.2, abs=0.002)
+
+    stop = node.create_client(Trigger, "/viperx_driver/stop")
+    resume = node.create_client(Trigger, "/viperx_driver/resume")
+    assert call_service(node, stop, Trigger.Request()).success
+    held = arm.tip().copy()
+    arm.push(0.1, 0.0)
+    arm.spin_for(0.5)
+    np.testing.assert_allclose(arm.tip(), held, atol=5e-4)  # refused while stopped
+    assert call_service(node, resume, Trigger.Request()).success
+    arm.push(0.1, 0.0)
+    arm.spin_for(0.5)
+    assert arm.tip()[0] - held[0] == pytest.approx(0.1 * 50 / 240, abs=0.003)
+    assert proc.proc.poll() is None
+
+
+def test_yaml_parameters_reach_the_node_and_a_missing_mount_file_stops_it(ros_context,
+                                                                         tmp_path):
+    _, domain_id = ros_context
+    shipped = REPO / "src" / "osf_sim_bridge" / "config" / "viperx_driver.yaml"
+    doc = yaml.safe_load(shipped.read_text())
+    doc["/viperx_driver"]["ros__parameters"]["mount_file"] = "/nonexistent/mount.yaml"
+    custom = tmp_path / "driver.yaml"
+    custom.write_text(yaml.safe_dump(doc))
+    command = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args", "--params-file",
+               str(custom)]
+    with NodeProcess(command, domain_id) as proc:
+        proc.proc.wait(30)
+        assert proc.proc.returncode == 2
+        assert "/nonexistent/mount.yaml does not exist" in proc.output()
