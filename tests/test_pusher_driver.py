@@ -206,3 +206,28 @@ def test_unsafe_set_ups_are_refused(kinematics):
     driver.joint_state(under, 0.0)
     with pytest.raises(DriverError, match="below the table"):
         driver.start(0.0)
+
+
+def test_the_arm_pushes_objects_in_the_world(kinematics):
+    """The bridge's option: the world's pusher is the simulated arm, driven by the driver."""
+    from osf_sim_bridge.world import ArmMount, World, WorldConfig
+
+    mount = ArmMount(kinematics.table_from_base, initial=tuple(START))
+    with World(WorldConfig(settle_steps=240), arm=mount) as world:
+        can = [0.0, 0.04, 0.02, 0.0, 0.0, 0.0, 1.0]  # its rim 7 cm in front of the ready spot
+        world.reset(["007_tuna_fish_can"], np.array([can]))
+        sim = SimulatedArm.in_world(world)
+        driver = PusherDriver(kinematics)
+        run_in_loop(sim, driver, 0.05)
+        sim.send(driver.start(sim.time))
+        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+        before = world.object_poses()[0]
+        for _ in range(4):  # 4 actions toward -y at 0.2 m/s: 17 cm, through the can's place
+            sim.send(driver.command([0.0, -0.2], sim.time))
+            run_in_loop(sim, driver, 50 / 240)
+        run_in_loop(sim, driver, 0.5)
+        after = world.object_poses()[0]
+        assert before[1] - after[1] > 0.05  # pushed along -y
+        assert abs(after[0] - before[0]) < 0.03
+        np.testing.assert_allclose(world.pusher_position()[:2], [0.0, 0.15 - 0.8 * 50 / 240],
+                                   atol=0.005)

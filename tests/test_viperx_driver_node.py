@@ -164,3 +164,37 @@ def test_yaml_parameters_reach_the_node_and_a_missing_mount_file_stops_it(ros_co
         proc.proc.wait(30)
         assert proc.proc.returncode == 2
         assert "/nonexistent/mount.yaml does not exist" in proc.output()
+
+
+def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
+    """pybullet_bridge with pusher:=vx300s plays the robot; the driver pushes with it, and the
+    ground truth's pusher is the arm's tip."""
+    from osf_interfaces import conversions as conv
+    from osf_interfaces.msg import SceneState
+
+    context, domain_id = ros_context
+    node = rclpy.create_node("bridge_arm_test", context=context)
+    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+              "-p", "pusher:=vx300s", "-p", "mode:=continuous", "-p", "render_width:=32",
+              "-p", "render_height:=24", "-p", "settle_steps:=60", "-p", "control_rate:=100.0",
+              "-p", "publish_rate:=10.0", "-p", "objects:=['007_tuna_fish_can']"]
+    driver = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args",
+              "-p", "sleep_on_shutdown:=false"]
+    truth = []
+    node.create_subscription(SceneState, "/sim/ground_truth", truth.append, 10)
+    try:
+        with NodeProcess(bridge, domain_id) as bridge_proc, NodeProcess(driver, domain_id):
+            arm = Arm(node)
+            arm.wait_ready(timeout=60)
+            start = arm.tip().copy()
+            arm.push(0.12, 0.0)
+            arm.spin_for(0.6)
+            np.testing.assert_allclose(arm.tip()[:2] - start[:2], [0.12 * 50 / 240, 0.0],
+                                       atol=0.004)
+            count = len(truth)
+            spin_until(node, lambda: len(truth) > count + 2, 10, "ground truth")
+            np.testing.assert_allclose(conv.scene_to_arrays(truth[-1]).pusher_position,
+                                       arm.tip(), atol=0.003)
+            assert bridge_proc.proc.poll() is None
+    finally:
+        node.destroy_node()

@@ -14,7 +14,8 @@ import numpy as np
 from osf_sim_bridge.camera import Light, Render, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import SceneConfig, sample_scene
-from osf_sim_bridge.world import World, WorldConfig
+from osf_sim_bridge.vx300s import PusherKinematics
+from osf_sim_bridge.world import ArmMount, World, WorldConfig
 
 
 @dataclass
@@ -28,16 +29,22 @@ class EpisodeState:
 
 
 class Episode:
+    """With an ``arm``, objects are placed clear of the arm's pusher tip and of ``keep_clear``
+    (the driver's ready spot, where the pusher comes down)."""
+
     def __init__(self, cameras: list[SimCamera], world_config: WorldConfig | None = None,
                  scene_config: SceneConfig | None = None, light: Light | None = None,
-                 ycb_root: str | None = None):
+                 ycb_root: str | None = None, arm: ArmMount | None = None, keep_clear=()):
         if not cameras:
             raise ValueError("the simulated rig needs at least one camera")
         self.cameras = cameras
         self.light = light or Light()
         self.scene_config = scene_config or SceneConfig()
         self.ycb_root = ycb_root
-        self.world = World(world_config, ycb_root)
+        self.world = World(world_config, ycb_root, arm=arm)
+        self.keep_clear = [np.asarray(p, dtype=float).reshape(2) for p in keep_clear]
+        self._arm_kinematics = None if arm is None else PusherKinematics(arm.table_from_base,
+                                                                         arm.tool)
 
     def close(self) -> None:
         self.world.close()
@@ -47,8 +54,12 @@ class Episode:
         if not names:
             raise ValueError("an episode needs at least one object")
         specs = [object_spec(n, self.ycb_root) for n in names]  # unknown names fail here
+        clear = None
+        if self._arm_kinematics is not None:
+            q = self.world.arm_controller.desired(self.world.time)[0]
+            clear = [self._arm_kinematics.tip(q)[:2], *self.keep_clear]
         layout = sample_scene(np.random.default_rng(seed), specs, self.scene_config,
-                              self.world.config.pusher_radius)
+                              self.world.config.pusher_radius, keep_clear=clear)
         self.world.reset(list(names), layout.poses, layout.pusher_xy)
         return self.state()
 

@@ -59,9 +59,15 @@ def _point_in_grown_rect(point, centre, half, yaw, grow) -> bool:
 
 
 def sample_scene(rng: np.random.Generator, specs: list[ObjectSpec],
-                 config: SceneConfig | None = None, pusher_radius: float = 0.01) -> SceneLayout:
-    """Place ``specs`` at random per the appendix; raises when they cannot be placed apart."""
+                 config: SceneConfig | None = None, pusher_radius: float = 0.01,
+                 keep_clear=None) -> SceneLayout:
+    """Place ``specs`` at random per the appendix; raises when they cannot be placed apart.
+    ``keep_clear`` (K, 2): points no object may cover, for a pusher that is already there (an
+    arm's); the first is then the layout's pusher position. Without it the draws are the
+    appendix's, unchanged."""
     cfg = config or SceneConfig()
+    clear = [] if keep_clear is None else np.asarray(keep_clear, dtype=float).reshape(-1, 2)
+    grow = pusher_radius + cfg.pusher_clearance
     placed: list[tuple[np.ndarray, np.ndarray, float]] = []
     poses = np.zeros((len(specs), 7))
     for i, spec in enumerate(specs):
@@ -70,7 +76,8 @@ def sample_scene(rng: np.random.Generator, specs: list[ObjectSpec],
             centre = rng.uniform(-cfg.xy_range, cfg.xy_range, size=2)
             yaw = rng.uniform(0.0, 2 * np.pi)
             poly = _corners(centre, half, yaw)
-            if not any(footprints_overlap(poly, _corners(*p), cfg.min_gap) for p in placed):
+            if not any(footprints_overlap(poly, _corners(*p), cfg.min_gap) for p in placed) \
+                    and not any(_point_in_grown_rect(x, centre, half, yaw, grow) for x in clear):
                 break
         else:
             raise RuntimeError(f"could not place {spec.name} clear of the other objects in "
@@ -78,10 +85,11 @@ def sample_scene(rng: np.random.Generator, specs: list[ObjectSpec],
         placed.append((centre, half, yaw))
         z = spec.dimensions[2] / 2 + cfg.drop_height
         poses[i] = [*centre, z, *Rotation.from_euler("z", yaw).as_quat()]
+    if len(clear):
+        return SceneLayout(poses, clear[0].copy())
     for _ in range(cfg.max_tries):
         pusher = rng.uniform(-cfg.pusher_range, cfg.pusher_range, size=2)
-        if not any(_point_in_grown_rect(pusher, c, h, y, pusher_radius + cfg.pusher_clearance)
-                   for c, h, y in placed):
+        if not any(_point_in_grown_rect(pusher, c, h, y, grow) for c, h, y in placed):
             return SceneLayout(poses, pusher)
     raise RuntimeError("could not find a free start for the pusher")
 

@@ -13,10 +13,9 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryFollower
+from osf_sim_bridge.joint_trajectory import JointPath
 from osf_sim_bridge.vx300s import (
     HOME,
-    JOINT_NAMES,
     JOINT_POINTS,
     LOWER,
     SCREW_AXES,
@@ -133,23 +132,41 @@ class SimArm:
 
 
 class SimulatedArm:
-    """The arm alone in its own PyBullet world, behind a joint_trajectory_controller, in
-    simulated time: ``send`` a path, ``advance`` the clock, read joint states and the tip."""
+    """The arm alone (no table, no objects) in its own world, behind its controller, in
+    simulated time: ``send`` a path, ``step`` the clock, read joint states and the tip."""
 
     def __init__(self, table_from_base: np.ndarray, tool: PusherTool | None = None,
                  q0=SLEEP_POSE, time_step: float = 1.0 / 240.0):
-        self.client = pb.connect(pb.DIRECT)
-        pb.setGravity(0, 0, -9.81, physicsClientId=self.client)
-        pb.setPhysicsEngineParameter(fixedTimeStep=time_step, physicsClientId=self.client)
-        self.arm = SimArm(self.client, table_from_base, tool, q0)
-        self.controller = TrajectoryFollower(JOINT_NAMES, q0)
-        self.time_step = time_step
-        self.time = 0.0
+        from osf_sim_bridge.world import ArmMount, World, WorldConfig
+
+        mount = ArmMount(np.asarray(table_from_base, dtype=float), tool or PusherTool(),
+                         tuple(np.asarray(q0, dtype=float)))
+        self.world = World(WorldConfig(time_step=time_step, settle_steps=0), with_table=False,
+                           arm=mount)
+        self.world.reset([], np.zeros((0, 7)))
+        self._attach()
+
+    @classmethod
+    def in_world(cls, world) -> SimulatedArm:
+        """The arm of a world that has one (and has been reset), with its table and objects."""
+        if world.arm is None:
+            raise ValueError("the world has no arm, or has not been reset")
+        out = cls.__new__(cls)
+        out.world = world
+        out._attach()
+        return out
+
+    def _attach(self) -> None:
+        self.arm = self.world.arm
+        self.controller = self.world.arm_controller
+        self.time_step = self.world.config.time_step
+
+    @property
+    def time(self) -> float:
+        return self.world.time
 
     def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
+        self.world.close()
 
     def __enter__(self) -> SimulatedArm:
         return self
@@ -159,14 +176,10 @@ class SimulatedArm:
 
     def send(self, path: JointPath, lead: float = 0.02) -> None:
         """What the driver publishes, as the controller receives it now."""
-        times, positions = path.points_after(self.time, lead)
-        self.controller.accept(JOINT_NAMES, times, positions, self.time)
+        self.world.send_arm_path(path, lead)
 
     def step(self) -> None:
-        q, qd = self.controller.desired(self.time)
-        self.arm.drive(q, qd)
-        pb.stepSimulation(physicsClientId=self.client)
-        self.time += self.time_step
+        self.world.physics_step(np.zeros(2))
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.arm.joint_state()

@@ -5,6 +5,11 @@ The pusher is a dynamic cylinder whose velocity is set every physics step to the
 small correction toward the integrated commanded path, so it pushes like a rigid body yet tracks
 its path within a millimetre. A world is deterministic: the same reset and the same actions give
 the same states bit for bit (each reset rebuilds the simulation from nothing).
+
+With an ``ArmMount`` the pusher is instead the simulated ViperX 300 (``sim_arm.py``), driven by
+joint trajectories through a joint_trajectory_controller follower on the world's clock; pusher
+velocities are then the driver's business and the world ignores them. The arm keeps its joints
+across resets.
 """
 
 from __future__ import annotations
@@ -19,6 +24,9 @@ import pybullet as pb
 
 from osf_sim_bridge.camera import Light, Render, SimCamera
 from osf_sim_bridge.catalogue import ObjectSpec, obj_vertex_bounds, object_spec
+from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryFollower
+from osf_sim_bridge.sim_arm import SimArm
+from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE, PusherTool
 
 
 @dataclass(frozen=True)
@@ -53,11 +61,19 @@ class WorldConfig:
         return self.action_steps * self.time_step
 
 
+@dataclass(frozen=True)
+class ArmMount:
+    """The simulated vx300s as the pusher: where its base is, its tool, its first joints."""
+    table_from_base: np.ndarray               # 4x4
+    tool: PusherTool = PusherTool()
+    initial: tuple[float, ...] = tuple(SLEEP_POSE)
+
+
 class World:
     """A PyBullet DIRECT client holding the table, the objects and the pusher."""
 
     def __init__(self, config: WorldConfig | None = None, ycb_root: str | None = None,
-                 with_table: bool = True):
+                 with_table: bool = True, arm: ArmMount | None = None):
         self.config = config or WorldConfig()
         self.ycb_root = ycb_root
         self.with_table = with_table
@@ -70,6 +86,11 @@ class World:
         self._active_steps = 0  # physics steps since the reset's settling
         self._decals: list[tuple[Path, Path, np.ndarray]] = []
         self._files: tempfile.TemporaryDirectory | None = None
+        self.time = 0.0  # simulated seconds since the world was made; never goes back
+        self.arm_mount = arm
+        self.arm: SimArm | None = None
+        self.arm_controller = None if arm is None else TrajectoryFollower(JOINT_NAMES,
+                                                                          arm.initial)
 
     # --- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
@@ -105,7 +126,13 @@ class World:
         self.names = list(names)
         self._bodies = [self._build_object(s, p) for s, p in zip(self.specs, poses, strict=True)]
         self._pusher = None
-        if pusher_xy is not None:
+        if self.arm_mount is not None:
+            m = self.arm_mount
+            self.arm = SimArm(c, m.table_from_base, m.tool, self.arm_controller.desired(
+                self.time)[0], pusher_radius=cfg.pusher_radius)
+            if self.with_table:
+                self.arm.ignore_collisions_with(self._table)
+        elif pusher_xy is not None:
             self._pusher = self._build_pusher(np.asarray(pusher_xy, dtype=float))
         for decal in self._decals:
             self._build_decal(*decal)
@@ -255,8 +282,27 @@ class World:
             pb.resetBaseVelocity(self._pusher, vel.tolist(), [0, 0, 0], physicsClientId=c)
             pb.applyExternalForce(self._pusher, -1, [0, 0, 9.81 * cfg.pusher_mass], pos,
                                   pb.WORLD_FRAME, physicsClientId=c)
+        if self.arm is not None:
+            self.arm.drive(*self.arm_controller.desired(self.time))
         pb.stepSimulation(physicsClientId=c)
+        self.time += cfg.time_step
         self._active_steps += 1
+
+    # --- the arm ---------------------------------------------------------------------------
+    def send_arm_trajectory(self, joint_names, times_from_start, positions) -> JointPath:
+        """A joint trajectory as the arm's controller receives it now (replaces the last)."""
+        if self.arm_controller is None:
+            raise ValueError("this world has no arm")
+        return self.arm_controller.accept(joint_names, times_from_start, positions, self.time)
+
+    def send_arm_path(self, path: JointPath, lead: float = 0.02) -> JointPath:
+        """A driver's path, as its trajectory message would carry it."""
+        return self.send_arm_trajectory(JOINT_NAMES, *path.points_after(self.time, lead))
+
+    def arm_joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.arm is None:
+            raise ValueError("this world has no arm (or no reset yet)")
+        return self.arm.joint_state()
 
     @property
     def steps(self) -> int:
@@ -274,6 +320,8 @@ class World:
 
     def pusher_position(self) -> np.ndarray:
         """Centre of the pusher's tip in the table frame (z = its height above the table)."""
+        if self.arm is not None:
+            return self.arm.tip()
         if self._pusher is None:
             return np.full(3, np.nan)
         pos, _ = pb.getBasePositionAndOrientation(self._pusher, physicsClientId=self.client)

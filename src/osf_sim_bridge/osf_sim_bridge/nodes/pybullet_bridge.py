@@ -5,6 +5,11 @@ publishes what the cameras see, the ground truth and the pusher state, all with 
 Continuous mode: commands are followed in real time; a command older than command_timeout stops
 the pusher, and cameras publish at publish_rate. Bad commands are refused or clamped with a
 warning; the node keeps serving.
+
+pusher: vx300s puts the simulated ViperX 300 in place of the floating cylinder (continuous mode
+only): the bridge then plays the robot's ros2_control, taking /<robot>/arm_controller/
+joint_trajectory and publishing /<robot>/joint_states, and the viperx_driver takes
+/pusher/cmd_vel and publishes /pusher/state, as on the real rig.
 """
 
 from __future__ import annotations
@@ -12,7 +17,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -20,18 +24,23 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory
 
 from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
+from osf_interfaces.calibration_file import CalibrationFileError, load_calibration, load_robot_mount
 from osf_interfaces.msg import MaskLabels, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.episode import Episode, EpisodeState
-from osf_sim_bridge.world import WorldConfig
+from osf_sim_bridge.joint_trajectory import TrajectoryError
+from osf_sim_bridge.nodes.share import installed_calibration
+from osf_sim_bridge.vx300s import JOINT_NAMES, PusherTool
+from osf_sim_bridge.world import ArmMount, WorldConfig
 
 MODES = ("lockstep", "continuous")
+PUSHERS = ("cylinder", "vx300s")
 
 
 @dataclass(frozen=True)
@@ -50,22 +59,25 @@ class BridgeSettings:
     ycb_root: str
     light_direction: tuple[float, float, float]
     shadow: bool
+    pusher: str
+    mount_file: str
+    robot_name: str
+    tool_offset: tuple[float, float, float]
+    arm_ready_xy: tuple[float, float]
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.pusher not in PUSHERS:
+            raise ValueError(f"pusher must be one of {PUSHERS}, got {self.pusher!r}")
+        if self.pusher == "vx300s" and self.mode != "continuous":
+            raise ValueError("the vx300s pusher moves in real time: set mode to continuous")
         for name in ("max_speed", "command_timeout", "control_rate", "publish_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if (self.render_width == 0) != (self.render_height == 0) or min(
                 self.render_width, self.render_height) < 0:
             raise ValueError("render_width and render_height are both 0 (native) or both > 0")
-
-
-def _default_cameras_file() -> str:
-    from ament_index_python.packages import get_package_share_directory
-
-    return str(Path(get_package_share_directory("osf_sim_bridge")) / "calib" / "sim_default.yaml")
 
 
 class PyBulletBridge(Node):
@@ -76,9 +88,15 @@ class PyBulletBridge(Node):
         cams = [SimCamera.from_calibration(c) for c in load_calibration(s.cameras_file)]
         if s.render_width:
             cams = [c.scaled(s.render_width, s.render_height) for c in cams]
+        arm = None
+        if s.pusher == "vx300s":
+            mount = load_robot_mount(s.mount_file)
+            arm = ArmMount(conv.pose_to_matrix(mount.table_from_base),
+                           PusherTool(offset=s.tool_offset))
         self.episode = Episode(
             cams, WorldConfig(pusher_max_speed=s.max_speed, settle_steps=s.settle_steps),
-            light=Light(direction=s.light_direction, shadow=s.shadow), ycb_root=s.ycb_root or None)
+            light=Light(direction=s.light_direction, shadow=s.shadow), ycb_root=s.ycb_root or None,
+            arm=arm, keep_clear=[s.arm_ready_xy])
 
         self._cam_pubs = {
             c.name: (self.create_publisher(Image, f"/cameras/{c.name}/image_raw", 5),
@@ -87,8 +105,16 @@ class PyBulletBridge(Node):
                      self.create_publisher(MaskLabels, f"/cameras/{c.name}/mask_labels", 5))
             for c in cams}
         self._truth_pub = self.create_publisher(SceneState, "/sim/ground_truth", 10)
-        self._pusher_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
-        self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
+        self._pusher_pub = self._joints_pub = None
+        if arm is None:
+            self._pusher_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
+            self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
+        else:  # the robot's side of ros2_control; the viperx_driver does the rest
+            self._joints_pub = self.create_publisher(JointState, f"/{s.robot_name}/joint_states",
+                                                     10)
+            self.create_subscription(JointTrajectory,
+                                     f"/{s.robot_name}/arm_controller/joint_trajectory",
+                                     self._on_trajectory, 10)
         self.create_service(ResetEpisode, "/sim/reset_episode", self._on_reset)
 
         self._command = np.zeros(2)
@@ -112,8 +138,10 @@ class PyBulletBridge(Node):
 
         cameras_file = declare("cameras_file", "", "calibration file of the simulated rig "
                                "(calib/README.md format); empty = the installed sim_default.yaml")
+        mount_file = declare("mount_file", "", "pusher vx300s: the arm's mount file; empty = "
+                             "the installed vx300s_mount.yaml")
         return BridgeSettings(
-            cameras_file=cameras_file or _default_cameras_file(),
+            cameras_file=cameras_file or installed_calibration("sim_default.yaml"),
             objects=tuple(declare("objects", ["003_cracker_box", "006_mustard_bottle",
                                               "010_potted_meat_can"],
                                   "catalogue names placed at each reset unless the reset names "
@@ -138,7 +166,19 @@ class PyBulletBridge(Node):
             light_direction=tuple(float(v) for v in declare(
                 "light_direction", [0.3, -0.4, 0.85], "direction toward the light, table "
                 "frame")),
-            shadow=bool(declare("shadow", True, "render shadows")))
+            shadow=bool(declare("shadow", True, "render shadows")),
+            pusher=declare("pusher", "cylinder", "cylinder: the velocity-driven floating "
+                           "pusher; vx300s: the simulated ViperX 300, driven by joint "
+                           "trajectories (continuous mode)"),
+            mount_file=mount_file or installed_calibration("vx300s_mount.yaml"),
+            robot_name=declare("robot_name", "vx300s", "pusher vx300s: namespace of its "
+                               "arm_controller and joint_states"),
+            tool_offset=tuple(float(v) for v in declare(
+                "tool_offset", [0.10, 0.0, 0.0], "pusher vx300s: tip in the end-effector "
+                "frame, m")),
+            arm_ready_xy=tuple(float(v) for v in declare(
+                "arm_ready_xy", [0.0, 0.15], "pusher vx300s: where the driver brings the "
+                "pusher down (objects are placed clear of it), m")))
 
     # --- callbacks -------------------------------------------------------------------------
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
@@ -178,6 +218,16 @@ class PyBulletBridge(Node):
         else:
             self._command, self._command_time = v, time.monotonic()
 
+    def _on_trajectory(self, msg: JointTrajectory) -> None:
+        times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+        try:
+            if any(len(p.positions) != len(msg.joint_names) for p in msg.points):
+                raise TrajectoryError("every point needs one position per joint")
+            self.episode.world.send_arm_trajectory(msg.joint_names, times,
+                                                   [list(p.positions) for p in msg.points])
+        except TrajectoryError as err:
+            self.get_logger().warning(f"joint trajectory refused: {err}")
+
     def _on_control_tick(self) -> None:
         now = time.monotonic()
         elapsed, self._last_tick = now - self._last_tick, now
@@ -187,6 +237,11 @@ class PyBulletBridge(Node):
         substeps = min(int(round(elapsed / world.config.time_step)), 4 * world.config.action_steps)
         for _ in range(substeps):
             world.physics_step(self._command)
+        if self._joints_pub is not None:
+            q, qd = world.arm_joint_state()
+            msg = JointState(name=list(JOINT_NAMES), position=q.tolist(), velocity=qd.tolist())
+            msg.header.stamp = self.get_clock().now().to_msg()
+            self._joints_pub.publish(msg)
 
     # --- publishing ------------------------------------------------------------------------
     def _publish_observation(self):
@@ -202,9 +257,10 @@ class PyBulletBridge(Node):
             mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
             labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
         self._truth_pub.publish(self._scene_msg(state, stamp))
-        pusher = PointStamped(header=header)
-        pusher.point.x, pusher.point.y, pusher.point.z = (float(v) for v in state.pusher)
-        self._pusher_pub.publish(pusher)
+        if self._pusher_pub is not None:
+            pusher = PointStamped(header=header)
+            pusher.point.x, pusher.point.y, pusher.point.z = (float(v) for v in state.pusher)
+            self._pusher_pub.publish(pusher)
         return stamp
 
     def _scene_msg(self, state: EpisodeState, stamp) -> SceneState:

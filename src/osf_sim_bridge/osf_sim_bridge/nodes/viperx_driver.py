@@ -11,7 +11,6 @@ refuses commands until ~/resume; ~/sleep parks it.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -28,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
 from osf_sim_bridge.joint_trajectory import JointPath
+from osf_sim_bridge.nodes.share import installed_calibration
 from osf_sim_bridge.pusher_driver import (
     ASLEEP,
     CommandRefused,
@@ -36,13 +36,6 @@ from osf_sim_bridge.pusher_driver import (
     PusherDriver,
 )
 from osf_sim_bridge.vx300s import JOINT_NAMES, PusherKinematics, PusherTool
-
-
-def default_mount_file() -> str:
-    from ament_index_python.packages import get_package_share_directory
-
-    return str(Path(get_package_share_directory("osf_sim_bridge")) / "calib" /
-               "vx300s_mount.yaml")
 
 
 class ViperXDriver(Node):
@@ -79,7 +72,7 @@ class ViperXDriver(Node):
                                   "namespace of its arm_controller and joint_states")
         self.mount_file = declare("mount_file", "", "robot mount file (calib/README.md); "
                                   "empty = the installed vx300s_mount.yaml") or \
-            default_mount_file()
+            installed_calibration("vx300s_mount.yaml")
         self.trajectory_topic = declare("trajectory_topic", "", "empty = /<robot_name>/"
                                         "arm_controller/joint_trajectory")
         self.joint_states_topic = declare("joint_states_topic", "", "empty = /<robot_name>/"
