@@ -368,7 +368,10 @@ class PusherDriver:
             return None
         expiry = self._command_time + cfg.command_timeout
         if now < expiry:
-            return self._push(self._command, now, min(cfg.horizon, expiry - now))
+            end = min(now + cfg.horizon, expiry)
+            if self.plan is not None and self.plan.end >= end - 1e-6:
+                return None  # the path sent already reaches that far
+            return self._push(self._command, now, end - now)
         if math.isfinite(self._command_time):
             # The last path ended at the expiry already; forget the command once.
             self.log("warning", f"no command for {cfg.command_timeout} s: the arm stopped")

@@ -57,14 +57,19 @@ def _skew(w: np.ndarray) -> np.ndarray:
     return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
 
 
-def screw_exp(screw: np.ndarray, theta: float) -> np.ndarray:
-    """4x4 transform of moving ``theta`` along a unit screw (w, v) with |w| = 1."""
-    w, v = screw[:3], screw[3:]
-    W = _skew(w)
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(w * theta).as_matrix()
-    out[:3, 3] = (np.eye(3) * theta + (1 - np.cos(theta)) * W
-                  + (theta - np.sin(theta)) * W @ W) @ v
+_W = np.stack([_skew(w) for w in SCREW_AXES[:, :3]])   # (6, 3, 3)
+_WW = _W @ _W
+
+
+def screw_exps(q) -> np.ndarray:
+    """(6, 4, 4): exp([S_i] q_i) for every joint, in one batched call (unit screws, |w| = 1)."""
+    q = np.asarray(q, dtype=float)
+    out = np.zeros((6, 4, 4))
+    out[:, 3, 3] = 1.0
+    out[:, :3, :3] = Rotation.from_rotvec(SCREW_AXES[:, :3] * q[:, None]).as_matrix()
+    g = (np.eye(3) * q[:, None, None] + (1 - np.cos(q))[:, None, None] * _W
+         + (q - np.sin(q))[:, None, None] * _WW)
+    out[:, :3, 3] = np.einsum("kij,kj->ki", g, SCREW_AXES[:, 3:])
     return out
 
 
@@ -81,20 +86,25 @@ def adjoint(T: np.ndarray) -> np.ndarray:
 def forward_kinematics(q) -> np.ndarray:
     """base-from-end-effector 4x4 at joint positions ``q`` (6,)."""
     T = np.eye(4)
-    for screw, theta in zip(SCREW_AXES, np.asarray(q, dtype=float), strict=True):
-        T = T @ screw_exp(screw, theta)
+    for E in screw_exps(q):
+        T = T @ E
     return T @ HOME
 
 
 def space_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
     """(6, 6) space Jacobian (columns are joint twists (w, v) in the base frame) and the
     end-effector transform, computed together because IK needs both."""
-    q = np.asarray(q, dtype=float)
     J = np.zeros((6, 6))
     T = np.eye(4)
-    for i, (screw, theta) in enumerate(zip(SCREW_AXES, q, strict=True)):
-        J[:, i] = screw if i == 0 else adjoint(T) @ screw
-        T = T @ screw_exp(screw, theta)
+    for i, E in enumerate(screw_exps(q)):
+        if i == 0:
+            J[:, 0] = SCREW_AXES[0]
+        else:
+            # Ad_T applied to (w, v): (R w, p x R w + R v).
+            Rw = T[:3, :3] @ SCREW_AXES[i, :3]
+            J[:3, i] = Rw
+            J[3:, i] = _skew(T[:3, 3]) @ Rw + T[:3, :3] @ SCREW_AXES[i, 3:]
+        T = T @ E
     return J, T @ HOME
 
 
@@ -167,9 +177,10 @@ class PusherKinematics:
         tip = R @ self._offset + p
         axis = R @ self._axis
         w, v = J[:3], J[3:]
-        # A joint twist (w, v) moves a point x at v + w x x, and turns a direction a at w x a.
-        d_tip = v + np.cross(w.T, tip).T
-        d_axis = np.cross(w.T, axis).T
+        # A joint twist (w, v) moves a point x at v + w x x = v - [x] w, and turns a
+        # direction a at w x a = -[a] w.
+        d_tip = v - _skew(tip) @ w
+        d_axis = -_skew(axis) @ w
         res = np.concatenate([tip - target_base, self.axis_weight * (axis - self._down),
                               self.posture_weight * (q - seed)])
         jac = np.vstack([d_tip, self.axis_weight * d_axis, self.posture_weight * np.eye(6)])
