@@ -135,7 +135,7 @@ def command_ms(kin: PusherKinematics) -> float:
 def ideal_path(start_xy, commands, duration, box, times):
     """Where the commands put the tip at ``times`` (seconds since the first command): the
     integrated velocities, each coordinate clipped to ``box`` as the driver clips; and the
-    path's corners."""
+    ends of the actions."""
     x0, x1, y0, y1 = box
 
     def clip(p):
@@ -194,11 +194,11 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
         rows.append(run_in_loop(sim, driver, 0.3))
         rows = np.vstack(rows)
         arm_final = float(position_errors(world.object_poses(), goal).mean())
-    ideal, vertices = ideal_path(start_tip[:2], plan, duration, config.workspace,
+    ideal, _ = ideal_path(start_tip[:2], plan, duration, config.workspace,
                                  rows[:, 0] - t0)
     arm_err = np.linalg.norm(np.column_stack([rows[:, 1:3] - ideal,
                                               rows[:, 3] - config.push_height]), axis=1)
-    arm_path_err = distance_to_polyline(rows[:, 1:3], vertices)
+    arm_path_err = distance_to_polyline(rows[:, 1:3], ideal[::4])
 
     # The peer: the floating cylinder from the same start, the same commands.
     with World(world_config) as world:
@@ -211,7 +211,7 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
         tips = np.array(tips)
         times = world_config.time_step * np.arange(1, len(tips) + 1)
         cyl_final = float(position_errors(world.object_poses(), goal).mean())
-    cyl_ideal, cyl_vertices = ideal_path(start_tip[:2], plan, duration,
+    cyl_ideal, _ = ideal_path(start_tip[:2], plan, duration,
                                          world_config.workspace, times)
     cyl_err = np.linalg.norm(tips[:, :2] - cyl_ideal, axis=1)
     return {"seed": seed, "tracking_err_mm_mean": 1000 * float(arm_err.mean()),
@@ -259,8 +259,8 @@ def watchdog_stops(stops: int) -> list[float]:
                         msg.header.frame_id = "table"
                         msg.twist.linear.x, msg.twist.linear.y = v
                         pub.publish(msg)
+                        last_command = time.monotonic()
                         spin_for(0.05)
-                    last_command = time.monotonic()
                     first = len(states)
                     spin_for(1.0)
                     stamps = np.array([t for t, _ in states[first - 1:]])

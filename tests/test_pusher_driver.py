@@ -231,3 +231,21 @@ def test_the_arm_pushes_objects_in_the_world(kinematics):
         assert abs(after[0] - before[0]) < 0.03
         np.testing.assert_allclose(world.pusher_position()[:2], [0.0, 0.15 - 0.8 * 50 / 240],
                                    atol=0.005)
+
+
+def test_targets_past_the_joint_limits_are_never_commanded(kinematics):
+    """A workspace reaching past what the joints allow (the start-up check would refuse it):
+    the push stops where IK within the limits ends, and no path breaks a limit."""
+    config = DriverConfig(workspace=(-0.2, 0.2, -0.6, 0.2))
+    driver, sim, logs = ready_arm(kinematics, config)
+    with sim:
+        rows = []
+        for _ in range(14):  # toward -y, 1.2 m: the arm runs out of reach near y = -0.25
+            path = driver.command([0.0, -0.4], sim.time)
+            assert np.all(path.positions >= LOWER) and np.all(path.positions <= UPPER)
+            sim.send(path)
+            rows.append(run_in_loop(sim, driver, 50 / 240))
+        tips = np.vstack(rows)[:, 1:]
+        assert -0.4 < tips[:, 1].min() < -0.2
+        assert any("stopping the line early" in text for _, text in logs)
+        assert kinematics.tilt(sim.joint_state()[0]) < np.radians(1)

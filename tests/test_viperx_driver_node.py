@@ -92,8 +92,8 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     first = len(arm.states)
     for _ in range(20):  # 20 Hz for 1 s, then silence
         arm.push(*v)
+        last_command = time.monotonic()
         arm.spin_for(0.05)
-    last_command = time.monotonic()
     arm.spin_for(1.0)
     stamps = np.array([t for t, _ in arm.states[first:]])
     tips = np.array([p for _, p in arm.states[first:]])
