@@ -241,6 +241,15 @@ def summarise(records: list[dict], who: str) -> dict:
     return out
 
 
+def code_digest() -> str:
+    """Of the estimation and rendering code: records made by other code are not reused."""
+    digest = hashlib.sha1()
+    package = REPO / "src" / "osf_perception" / "osf_perception"
+    for path in sorted([*package.glob("estimation/*.py"), *package.glob("kiloosf/*.py")]):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -255,6 +264,7 @@ def main() -> None:
                 "tracking_mse": TRACKING_APPEARANCE}
     settings = {"preset": args.preset, "steps": args.steps, "size": SIZE,
                 "searches": {k: asdict(v) for k, v in searches.items()},
+                "code": code_digest(),
                 "models": [model_path(cache, n, args.preset).stat().st_mtime for n in OBJECTS]}
     key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
     store = cache / "benchmarks" / "estimation" / key

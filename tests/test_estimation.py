@@ -160,6 +160,40 @@ def test_per_object_search_moves_one_object_at_a_time():
     assert len(result.history) == 2 * search.iterations
 
 
+def test_yaw_sweep_leaves_a_wrong_yaw_a_narrow_search_cannot():
+    """A loss with a local minimum 40 degrees off the true yaw: the narrow search stays there,
+    the sweep about the estimate finds the true yaw and the search finishes from it."""
+    from scipy.spatial.transform import Rotation
+
+    class Box:
+        bbox = (np.array([-0.02, -0.02, -0.02]), np.array([0.02, 0.02, 0.02]))
+
+    target = np.array([[0.05, 0.02, 0.03, 0.0, 0.0, 0.0, 1.0]])
+    trap = np.radians(40)
+
+    def loss(poses, obs, kind):
+        yaw = Rotation.from_quat(poses[:, 0, 3:]).as_euler("zyx")[:, 0]
+        well = np.minimum(np.abs(yaw), 0.3 + 0.5 * np.abs(yaw - trap))
+        return ((poses[..., :3] - target[None, :, :3]) ** 2).sum(axis=(1, 2)) + well
+
+    start = target.copy()
+    start[0, 3:] = Rotation.from_euler("z", trap).as_quat()
+    obs = Observation([], None, np.zeros((1, 2, 2), np.uint8))
+    narrow = PoseSearch(0.01, 16, 8, per_object=True)
+    stuck = estimate_poses([Box()], obs, narrow, start, seed=5, scorer=loss)
+    swept = estimate_poses([Box()], obs, PoseSearch(0.01, 16, 8, per_object=True, yaw_sweep=24),
+                           start, seed=5, scorer=loss)
+
+    def yaw_deg(poses):
+        return abs(np.degrees(Rotation.from_quat(poses[0, 3:]).as_euler("zyx")[0]))
+
+    assert yaw_deg(stuck.poses) > 30
+    assert yaw_deg(swept.poses) < 5
+    assert swept.loss < stuck.loss and swept.renders > stuck.renders
+    with pytest.raises(ValueError, match="yaw_sweep"):
+        PoseSearch(0.01, 16, 8, yaw_sweep=1)
+
+
 def test_refinement_after_the_initial_search_brings_objects_closer(models, scene):
     world, observe = scene
     truth = world.object_poses()

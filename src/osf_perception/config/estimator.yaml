@@ -15,6 +15,7 @@
     initial.loss: iou
     initial.image_size: 0     # 0 = as observed
     initial.per_object: false # the paper's joint search over all objects
+    initial.yaw_sweep: 0
     refine.enabled: true      # ours: a narrow per-object search after the initial one
     refine.sigma: 0.01
     refine.population: 16
@@ -22,12 +23,14 @@
     refine.loss: iou
     refine.image_size: 0
     refine.per_object: true
+    refine.yaw_sweep: 24       # ours: yaws tried per object about the refined estimate
     tracking.sigma: 0.01
     tracking.population: 50
     tracking.iterations: 2
     tracking.loss: iou
     tracking.image_size: 0
     tracking.per_object: false
+    tracking.yaw_sweep: 0
     light.model: sim          # sim, real or none
     light.sigma: 0.8
     light.population: 50

@@ -42,6 +42,8 @@ class PoseSearch:
     image_size: int | None = None   # render the population at this longer side, px (None: as
                                     # observed); the observation is area-resized to match
     per_object: bool = False        # one CMA-ES run per object in turn, the others held
+    yaw_sweep: int = 0              # after the search, try each object at this many yaws over
+                                    # half a turn about its estimate; if one wins, search again
 
     def __post_init__(self):
         if self.loss not in LOSSES:
@@ -50,6 +52,8 @@ class PoseSearch:
             raise ValueError("sigma > 0, population >= 2 and iterations >= 1 are needed")
         if self.image_size is not None and self.image_size < 8:
             raise ValueError(f"image_size must be at least 8 px, got {self.image_size}")
+        if self.yaw_sweep < 0 or self.yaw_sweep == 1:
+            raise ValueError(f"yaw_sweep is 0 (off) or at least 2 yaws, got {self.yaw_sweep}")
 
 
 # Appendix section 3.1 (masks in all frames / masks in the first frame only) and section 7.
@@ -63,8 +67,11 @@ TRACKING_APPEARANCE = PoseSearch(sigma=0.01, population=500, iterations=2, loss=
 REAL_FROM_PRIOR = PoseSearch(sigma=0.05, population=15, iterations=125, loss="iou")
 # Ours, after the initial search: the 7N-D search at sigma 0.2 rarely improves on its start (the
 # triangulated, yaw-swept mask centroids, ~1 cm off: a silhouette's centroid is not the
-# object's centre); per object at sigma 0.01, 384 renders move each to its silhouette.
-REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", per_object=True)
+# object's centre); per object at sigma 0.01, 384 renders move each to its silhouette. A box
+# seen edge-on can settle 10-30 degrees off in yaw, where a narrow search cannot leave: a sweep
+# of 24 yaws per object about the estimate, and the search once more from the winners.
+REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", per_object=True,
+                          yaw_sweep=24)
 
 
 @dataclass
@@ -149,14 +156,17 @@ Scorer = Callable[[np.ndarray, "Observation", str], np.ndarray]
 
 
 def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
-    """Sum over objects and views of (1 - IoU); pred (P, V, H, W), observed (V, H, W)."""
-    loss = torch.zeros(pred.shape[0])
-    for k in range(1, n + 1):
-        p, o = pred == k, (observed == k)[None]
-        inter = (p & o).flatten(1).sum(1).float()
-        union = (p | o).flatten(1).sum(1).float()
-        loss += (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union))
-    return loss
+    """Sum over objects of (1 - IoU) over all views together; pred (P, V, H, W), observed
+    (V, H, W). One histogram of (candidate, rendered label, observed label) over every pixel
+    gives each candidate's intersections and areas at once."""
+    p_count, m = pred.shape[0], n + 1
+    code = pred.flatten(1).to(torch.int32) * m + observed.flatten().to(torch.int32)[None]
+    code += torch.arange(p_count, dtype=torch.int32)[:, None] * (m * m)
+    counts = torch.bincount(code.flatten(), minlength=p_count * m * m).reshape(p_count, m, m)
+    k = torch.arange(1, m)
+    inter = counts[:, k, k].float()
+    union = counts[:, k, :].sum(-1).float() + counts[:, :, k].sum(1).float() - inter
+    return (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union)).sum(1)
 
 
 def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: Observation) -> torch.Tensor:
@@ -254,18 +264,26 @@ def triangulate_masks(obs: Observation, n: int, models=None,
     return poses
 
 
-def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation,
-               steps: int = 12) -> np.ndarray:
-    """Per object in turn, the best of ``steps`` yaws by mask IoU (a silhouette cannot tell a
-    box from itself turned by 180 degrees, so half a turn is enough)."""
+def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation, steps: int = 12,
+               about_estimate: bool = False) -> np.ndarray:
+    """Per object in turn, the best of ``steps`` yaws by mask IoU over half a turn (a
+    silhouette cannot tell a box from itself turned by 180 degrees): upright at yaws from 0,
+    or turns of the estimate about the table's vertical from -90 degrees (0 among them)."""
     from scipy.spatial.transform import Rotation
 
     poses = poses.copy()
-    yaws = np.arange(steps) * np.pi / steps
+    if about_estimate:
+        turns = Rotation.from_euler("z", ((np.arange(steps) - steps // 2) * np.pi / steps)[:, None])
+    else:
+        yaws = Rotation.from_euler("z", (np.arange(steps) * np.pi / steps)[:, None])
     for k in range(len(poses)):
         trials = np.repeat(poses[None], steps, axis=0)
-        trials[:, k, 3:] = Rotation.from_euler("z", yaws[:, None]).as_quat()
-        poses = trials[int(np.argmin(scorer(trials, obs, "iou")))]
+        trials[:, k, 3:] = (turns * Rotation.from_quat(poses[k, 3:]) if about_estimate
+                            else yaws).as_quat()
+        losses = scorer(trials, obs, "iou")
+        if about_estimate and losses[steps // 2] <= losses.min():
+            continue  # the estimate itself is (one of) the best: keep it exactly
+        poses = trials[int(np.argmin(losses))]
     return poses
 
 
@@ -293,6 +311,18 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
         x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block, box[block],
                                         seed + b, history)
         renders += r
+    if search.yaw_sweep and obs.labels is not None:
+        poses = params_to_poses(x[None], n)[0]
+        swept = _sweep_yaw(scorer, poses, obs, search.yaw_sweep, about_estimate=True)
+        renders += n * search.yaw_sweep
+        if not np.array_equal(swept, poses):
+            x = poses_to_params(swept, models)
+            best_loss = float(scorer(params_to_poses(x[None], n), obs, search.loss)[0])
+            renders += 1
+            for b, block in enumerate(blocks):
+                x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block,
+                                                box[block], seed + len(blocks) + b, history)
+                renders += r
     return PoseEstimate(params_to_poses(x[None], n)[0], best_loss,
                         time.perf_counter() - t0, renders, history)
 

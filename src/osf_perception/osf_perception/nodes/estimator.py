@@ -66,7 +66,7 @@ class Estimator(Node):
             return self.declare_parameter(
                 name, default, ParameterDescriptor(description=description)).value
 
-        def search(prefix, sigma, population, iterations, loss, per_object=False):
+        def search(prefix, sigma, population, iterations, loss, per_object=False, yaw_sweep=0):
             size = int(declare(f"{prefix}.image_size", 0, f"{prefix}: render candidates at "
                                "this longer side, px; 0 = the observation's size"))
             return PoseSearch(
@@ -75,7 +75,10 @@ class Estimator(Node):
                 int(declare(f"{prefix}.iterations", iterations, f"{prefix}: iterations")),
                 declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"), size or None,
                 bool(declare(f"{prefix}.per_object", per_object, f"{prefix}: one search per "
-                             "object in turn, the others held (else all jointly)")))
+                             "object in turn, the others held (else all jointly)")),
+                int(declare(f"{prefix}.yaw_sweep", yaw_sweep, f"{prefix}: after the search, "
+                            "try each object at this many yaws over half a turn about its "
+                            "estimate and search again from a winner; 0 = off")))
 
         from osf_sim_bridge.shards import default_cache_dir
 
@@ -98,7 +101,7 @@ class Estimator(Node):
                                 int(declare("light.iterations", 3, "light: iterations")))
         tracker = TrackerSettings(
             initial=search("initial", 0.2, 500, 10, "iou"),
-            refine=(search("refine", 0.01, 16, 8, "iou", per_object=True)
+            refine=(search("refine", 0.01, 16, 8, "iou", per_object=True, yaw_sweep=24)
                     if declare("refine.enabled", True, "after the initial search, a narrow "
                                "per-object one (ours; false = the appendix's search only)")
                     else None),
