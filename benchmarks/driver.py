@@ -134,8 +134,7 @@ def command_ms(kin: PusherKinematics) -> float:
 # --- 2. Tracking ---------------------------------------------------------------------------
 def ideal_path(start_xy, commands, duration, box, times):
     """Where the commands put the tip at ``times`` (seconds since the first command): the
-    integrated velocities, each coordinate clipped to ``box`` as the driver clips; and the
-    ends of the actions."""
+    integrated velocities, each coordinate clipped to ``box`` as the driver clips."""
     x0, x1, y0, y1 = box
 
     def clip(p):
@@ -150,7 +149,7 @@ def ideal_path(start_xy, commands, duration, box, times):
         k = int(t // duration)
         out[i] = ends[-1] if k >= len(commands) else clip(ends[k] + commands[k] * (
             t - k * duration))
-    return out, np.array(ends)
+    return out
 
 
 def distance_to_polyline(points, vertices):
@@ -194,8 +193,7 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
         rows.append(run_in_loop(sim, driver, 0.3))
         rows = np.vstack(rows)
         arm_final = float(position_errors(world.object_poses(), goal).mean())
-    ideal, _ = ideal_path(start_tip[:2], plan, duration, config.workspace,
-                                 rows[:, 0] - t0)
+    ideal = ideal_path(start_tip[:2], plan, duration, config.workspace, rows[:, 0] - t0)
     arm_err = np.linalg.norm(np.column_stack([rows[:, 1:3] - ideal,
                                               rows[:, 3] - config.push_height]), axis=1)
     arm_path_err = distance_to_polyline(rows[:, 1:3], ideal[::4])
@@ -211,8 +209,7 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
         tips = np.array(tips)
         times = world_config.time_step * np.arange(1, len(tips) + 1)
         cyl_final = float(position_errors(world.object_poses(), goal).mean())
-    cyl_ideal, _ = ideal_path(start_tip[:2], plan, duration,
-                                         world_config.workspace, times)
+    cyl_ideal = ideal_path(start_tip[:2], plan, duration, world_config.workspace, times)
     cyl_err = np.linalg.norm(tips[:, :2] - cyl_ideal, axis=1)
     return {"seed": seed, "tracking_err_mm_mean": 1000 * float(arm_err.mean()),
             "tracking_err_mm_max": 1000 * float(arm_err.max()),

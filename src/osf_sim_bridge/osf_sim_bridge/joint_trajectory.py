@@ -78,13 +78,6 @@ class JointPath:
             return np.array([lead]), self.positions[-1:].copy()
         return self.times[ahead] - now, self.positions[ahead].copy()
 
-    def after(self, t: float, q_now) -> JointPath:
-        """This path from time ``t`` on, starting at ``q_now``: what a replacing trajectory
-        keeps of an old one (nothing, when ``t`` is past its points)."""
-        keep = self.times > t
-        return JointPath(np.r_[t, self.times[keep]],
-                         np.vstack([np.asarray(q_now, dtype=float)[None], self.positions[keep]]))
-
 
 class TrajectoryFollower:
     """The desired joint state of a joint_trajectory_controller that has been sent paths."""

@@ -24,13 +24,11 @@ import numpy as np
 
 from osf_sim_bridge.joint_trajectory import JointPath
 from osf_sim_bridge.vx300s import (
-    JOINT_NAMES,
-    LOWER,
     MAX_JOINT_SPEED,
     SLEEP_POSE,
-    UPPER,
     IKError,
     PusherKinematics,
+    within_limits,
 )
 
 MODES = ("action", "continuous")
@@ -93,6 +91,11 @@ def _no_log(level: str, text: str) -> None:
     pass
 
 
+def _then(first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray]):
+    """Two (times, positions) pieces as one, the second starting where the first ends."""
+    return np.r_[first[0], second[0][1:]], np.vstack([first[1], second[1][1:]])
+
+
 class PusherDriver:
     """The driver's state and planning; time ``now`` (seconds, one clock) is always passed in."""
 
@@ -136,8 +139,7 @@ class PusherDriver:
 
     def _checked(self, path: JointPath) -> JointPath:
         """The last gate: no path leaves here breaking a joint limit."""
-        q = path.positions
-        if np.any(q < LOWER - 1e-9) or np.any(q > UPPER + 1e-9):
+        if not within_limits(path.positions):
             raise DriverError("a planned path breaks a joint limit; not sent")
         speeds = path.max_speeds()
         if np.any(speeds > self.config.max_joint_speed * (1 + 1e-6)):
@@ -182,13 +184,10 @@ class PusherDriver:
     # --- moves -----------------------------------------------------------------------------
     def start(self, now: float) -> JointPath:
         """From wherever the arm is, slowly to the sleep pose, then to the ready pose."""
-        if self.measured is None:
-            raise DriverError("no joint state has been received from the arm yet")
-        q0 = self._planned_q(now)
-        times, qs = self._to_sleep(now, q0)
-        more_t, more_q = self._sleep_to_ready(times[-1], qs[-1])
-        return self._begin(JointPath(np.r_[times, more_t[1:]], np.vstack([qs, more_q[1:]])),
-                           READY, "moving to the sleep pose, then to the ready pose")
+        to_sleep = self._to_sleep(now, self._planned_q(now))
+        path = _then(to_sleep, self._sleep_to_ready(to_sleep[0][-1], to_sleep[1][-1]))
+        return self._begin(JointPath(*path), READY,
+                           "moving to the sleep pose, then to the ready pose")
 
     def resume(self, now: float) -> JointPath | None:
         """Take commands again: at once if the pusher is at the push height in the workspace,
@@ -282,14 +281,19 @@ class PusherDriver:
             raise DriverError(f"cannot move the pusher vertically at {np.round(xy, 3)}")
         return times, qs
 
-    def _to_sleep(self, t0: float, q0) -> tuple[np.ndarray, np.ndarray]:
-        cfg = self.config
+    def _lift(self, t0: float, q0, only_if_vertical: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Straight up to the approach height, when the pusher is below it (and, with
+        ``only_if_vertical``, held within 5 degrees of vertical)."""
         tip = self.kin.tip(q0)
-        times, qs = np.array([t0]), np.asarray(q0, dtype=float)[None]
-        if tip[2] < cfg.approach_height - 1e-3 and self.kin.tilt(q0) < np.radians(5):
-            times, qs = self._vertical(t0, q0, tip[:2], tip[2], cfg.approach_height)
-        t, q = self._joint_move(times[-1], qs[-1], SLEEP_POSE, cfg.transit_speed)
-        return np.r_[times, t[1:]], np.vstack([qs, q[1:]])
+        if tip[2] < self.config.approach_height - 1e-3 and (
+                not only_if_vertical or self.kin.tilt(q0) < np.radians(5)):
+            return self._vertical(t0, q0, tip[:2], tip[2], self.config.approach_height)
+        return np.array([t0]), np.asarray(q0, dtype=float)[None]
+
+    def _to_sleep(self, t0: float, q0) -> tuple[np.ndarray, np.ndarray]:
+        lift = self._lift(t0, q0, only_if_vertical=True)
+        return _then(lift, self._joint_move(lift[0][-1], lift[1][-1], SLEEP_POSE,
+                                            self.config.transit_speed))
 
     def _ready_above(self) -> np.ndarray:
         cfg = self.config
@@ -298,21 +302,14 @@ class PusherDriver:
 
     def _sleep_to_ready(self, t0: float, q0) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
-        q_above = self._ready_above()
-        times, qs = self._joint_move(t0, q0, q_above, cfg.transit_speed)
-        t, q = self._vertical(times[-1], qs[-1], cfg.ready_xy, cfg.approach_height,
-                              cfg.push_height)
-        return np.r_[times, t[1:]], np.vstack([qs, q[1:]])
+        move = self._joint_move(t0, q0, self._ready_above(), cfg.transit_speed)
+        return _then(move, self._vertical(move[0][-1], move[1][-1], cfg.ready_xy,
+                                          cfg.approach_height, cfg.push_height))
 
     def _via_approach_to_ready(self, t0: float, q0) -> tuple[np.ndarray, np.ndarray]:
         """Up to the approach height where the pusher is, then over to the ready pose."""
-        cfg = self.config
-        tip = self.kin.tip(q0)
-        times, qs = np.array([t0]), np.asarray(q0, dtype=float)[None]
-        if tip[2] < cfg.approach_height - 1e-3:
-            times, qs = self._vertical(t0, q0, tip[:2], tip[2], cfg.approach_height)
-        t, q = self._sleep_to_ready(times[-1], qs[-1])
-        return np.r_[times, t[1:]], np.vstack([qs, q[1:]])
+        lift = self._lift(t0, q0, only_if_vertical=False)
+        return _then(lift, self._sleep_to_ready(lift[0][-1], lift[1][-1]))
 
     # --- commands --------------------------------------------------------------------------
     def command(self, velocity, now: float) -> JointPath:
@@ -377,7 +374,3 @@ class PusherDriver:
             self.log("warning", f"no command for {cfg.command_timeout} s: the arm stopped")
             self._command_time = -math.inf
         return None
-
-    @property
-    def joint_names(self) -> tuple[str, ...]:
-        return JOINT_NAMES

@@ -1,6 +1,6 @@
 """The ViperX 300 with its pusher in PyBullet, built from the same kinematic numbers as the driver.
 
-Simple link shapes (capsules and boxes along the links), no meshes: enough to push objects and to
+Simple link shapes (capsules along the links), no meshes: enough to push objects and to
 check the driver's kinematics against an independent forward model (PyBullet's own). The joints
 are position-controlled motors with PyBullet's joint limits set; ``SimulatedArm`` adds a
 joint_trajectory_controller in front of them and runs the whole arm in simulated time, so the

@@ -73,16 +73,6 @@ def screw_exps(q) -> np.ndarray:
     return out
 
 
-def adjoint(T: np.ndarray) -> np.ndarray:
-    """6x6 adjoint of a transform, acting on twists ordered (w, v)."""
-    R, p = T[:3, :3], T[:3, 3]
-    out = np.zeros((6, 6))
-    out[:3, :3] = R
-    out[3:, 3:] = R
-    out[3:, :3] = _skew(p) @ R
-    return out
-
-
 def forward_kinematics(q) -> np.ndarray:
     """base-from-end-effector 4x4 at joint positions ``q`` (6,)."""
     T = np.eye(4)
@@ -108,7 +98,13 @@ def space_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
     return J, T @ HOME
 
 
+def _tilt(axis: np.ndarray) -> float:
+    """Angle between a table-frame unit axis and the table's down direction, radians."""
+    return float(np.arccos(np.clip(axis @ DOWN, -1.0, 1.0)))
+
+
 def within_limits(q, tolerance: float = 1e-9) -> bool:
+    """Whether joint positions ``q`` (6,) or (K, 6) are finite and within the limits."""
     q = np.asarray(q, dtype=float)
     return bool(np.all(np.isfinite(q)) and np.all(q >= LOWER - tolerance)
                 and np.all(q <= UPPER + tolerance))
@@ -167,8 +163,7 @@ class PusherKinematics:
 
     def tilt(self, q) -> float:
         """Angle between the pusher and the table's vertical, radians."""
-        _, axis = self.tip_and_axis(q)
-        return float(np.arccos(np.clip(axis @ DOWN, -1.0, 1.0)))
+        return _tilt(self.tip_and_axis(q)[1])
 
     # --- inverse ---------------------------------------------------------------------------
     def _residual_and_jacobian(self, q, target_base, seed):
@@ -212,7 +207,7 @@ class PusherKinematics:
         q = answer.x
         tip, axis = self.tip_and_axis(q)
         err = float(np.linalg.norm(tip - target))
-        tilt = float(np.arccos(np.clip(axis @ DOWN, -1.0, 1.0)))
+        tilt = _tilt(axis)
         if err > self.tolerance or tilt > self.axis_tolerance:
             raise IKError(f"pusher target {np.round(target, 4).tolist()} is out of reach: the "
                           f"best posture within the joint limits is {err * 1000:.1f} mm off "
