@@ -32,8 +32,6 @@ import numpy as np
 from scipy.optimize import least_squares
 from tqdm import tqdm
 
-from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import load_robot_mount
 from osf_planner.mppi import MPPIConfig
 from osf_planner.planner import CostConfig, PushPlanner, position_errors
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
@@ -44,7 +42,7 @@ from osf_sim_bridge.pusher_driver import DriverConfig, PusherDriver
 from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.shards import default_cache_dir
 from osf_sim_bridge.sim_arm import SimulatedArm, run_in_loop
-from osf_sim_bridge.vx300s import PusherKinematics
+from osf_sim_bridge.vx300s import PusherKinematics, load_mount
 from osf_sim_bridge.world import ArmMount, World, WorldConfig
 
 HERE = Path(__file__).resolve().parent
@@ -58,8 +56,7 @@ LATENCY = 0.005
 
 
 def kinematics() -> PusherKinematics:
-    mount = load_robot_mount(REPO / "calib" / "vx300s_mount.yaml")
-    return PusherKinematics(conv.pose_to_matrix(mount.table_from_base))
+    return PusherKinematics(load_mount(REPO / "calib" / "vx300s_mount.yaml"))
 
 
 # --- 1. IK ---------------------------------------------------------------------------------

@@ -16,10 +16,9 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import load_robot_mount
 from osf_sim_bridge.joint_trajectory import TrajectoryError
 from osf_sim_bridge.sim_arm import SimulatedArm
-from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE
+from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE, load_mount
 
 from ros_harness import REPO
 
@@ -27,8 +26,7 @@ from ros_harness import REPO
 class FakeArmController(Node):
     def __init__(self, robot: str, rate: float, start, drop_after: float | None):
         super().__init__("fake_arm_controller")
-        mount = load_robot_mount(REPO / "calib" / "vx300s_mount.yaml")
-        self.sim = SimulatedArm(conv.pose_to_matrix(mount.table_from_base), q0=start)
+        self.sim = SimulatedArm(load_mount(REPO / "calib" / "vx300s_mount.yaml"), q0=start)
         self.t0 = time.monotonic()
         self.drop_after = drop_after
         self.pub = self.create_publisher(JointState, f"/{robot}/joint_states", 10)
@@ -37,11 +35,9 @@ class FakeArmController(Node):
         self.create_timer(1.0 / rate, self._on_tick)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
         try:
-            self.sim.controller.accept(msg.joint_names, times,
-                                       [list(p.positions) for p in msg.points], self.sim.time)
-        except TrajectoryError as err:
+            self.sim.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
+        except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"trajectory refused: {err}")
 
     def _on_tick(self) -> None:
@@ -50,10 +46,8 @@ class FakeArmController(Node):
             self.sim.step()
         if self.drop_after is not None and now > self.drop_after:
             return
-        q, qd = self.sim.joint_state()
-        msg = JointState(name=list(JOINT_NAMES), position=q.tolist(), velocity=qd.tolist())
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub.publish(msg)
+        self.pub.publish(conv.arrays_to_joint_state(JOINT_NAMES, *self.sim.joint_state(),
+                                                    self.get_clock().now().to_msg()))
 
 
 def main():

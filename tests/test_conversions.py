@@ -153,3 +153,28 @@ def test_view_checks_sizes_agree():
     no_mask = conv.arrays_to_view(conv.ViewArrays("cam1", rgb, None, [], view.intrinsics,
                                                   view.table_from_camera))
     assert conv.view_to_arrays(no_mask).mask is None
+
+
+def test_joint_trajectory_and_state_round_trips_and_checks():
+    from sensor_msgs.msg import JointState
+
+    names = ["a", "b"]
+    times = np.array([0.02, 1.5, 2.9999999999])
+    positions = np.array([[0.1, -0.2], [0.3, 0.4], [-1.0, 2.0]])
+    msg = conv.arrays_to_joint_trajectory(names, times, positions)
+    assert msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0
+    assert all(p.time_from_start.nanosec < 1_000_000_000 for p in msg.points)
+    got_names, got_times, got_positions = conv.joint_trajectory_to_arrays(msg)
+    assert got_names == names
+    np.testing.assert_allclose(got_times, times, atol=1e-9)
+    np.testing.assert_allclose(got_positions, positions)
+    msg.points[1].positions = [0.3]
+    with pytest.raises(conv.ConversionError, match="one position per joint"):
+        conv.joint_trajectory_to_arrays(msg)
+
+    state = conv.arrays_to_joint_state(["b", "x", "a"], [2.0, 9.0, 1.0], [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(conv.joint_state_to_array(state, names), [1.0, 2.0])
+    with pytest.raises(conv.ConversionError, match="lacks the joints"):
+        conv.joint_state_to_array(state, ["a", "c"])
+    with pytest.raises(conv.ConversionError, match="2 positions"):
+        conv.joint_state_to_array(JointState(name=["a", "b", "c"], position=[0.0, 1.0]), names)

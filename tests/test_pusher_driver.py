@@ -6,8 +6,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import load_robot_mount
 from osf_sim_bridge.pusher_driver import (
     ASLEEP,
     READY,
@@ -18,7 +16,7 @@ from osf_sim_bridge.pusher_driver import (
     PusherDriver,
 )
 from osf_sim_bridge.sim_arm import SimulatedArm, run_in_loop
-from osf_sim_bridge.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics
+from osf_sim_bridge.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics, load_mount
 
 from ros_harness import REPO
 
@@ -28,8 +26,7 @@ START = SLEEP_POSE + np.array([0.2, 0.05, 0.0, 0.1, 0.0, 0.3])
 
 @pytest.fixture(scope="module")
 def kinematics():
-    mount = load_robot_mount(REPO / "calib" / "vx300s_mount.yaml")
-    return PusherKinematics(conv.pose_to_matrix(mount.table_from_base))
+    return PusherKinematics(load_mount(REPO / "calib" / "vx300s_mount.yaml"))
 
 
 def ready_arm(kinematics, config=None, start=START):

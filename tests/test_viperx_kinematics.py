@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import yaml
 
-from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
 from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryError, TrajectoryFollower
 from osf_sim_bridge.sim_arm import SimulatedArm
@@ -17,6 +16,7 @@ from osf_sim_bridge.vx300s import (
     IKError,
     PusherKinematics,
     forward_kinematics,
+    load_mount,
     space_jacobian,
     within_limits,
 )
@@ -28,8 +28,7 @@ MOUNT_FILE = REPO / "calib" / "vx300s_mount.yaml"
 
 @pytest.fixture(scope="module")
 def kinematics():
-    mount = load_robot_mount(MOUNT_FILE)
-    return PusherKinematics(conv.pose_to_matrix(mount.table_from_base))
+    return PusherKinematics(load_mount(MOUNT_FILE))
 
 
 def test_fk_at_home_is_the_home_pose():
@@ -131,6 +130,16 @@ def test_mount_file_loads_and_bad_ones_are_named(tmp_path):
         path.write_text(yaml.safe_dump(broken))
         with pytest.raises(CalibrationFileError, match=why):
             load_robot_mount(path)
+
+
+def test_a_mount_file_for_another_robot_is_refused(tmp_path):
+    doc = yaml.safe_load(MOUNT_FILE.read_text())
+    doc["robot_model"] = "wx250s"
+    path = tmp_path / "mount.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(CalibrationFileError, match="wx250s"):
+        load_mount(path)
+    np.testing.assert_allclose(load_mount(MOUNT_FILE)[:3, 3], [0.0, 0.30, 0.0])
 
 
 def test_sleep_pose_is_within_the_limits():

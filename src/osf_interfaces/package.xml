@@ -17,6 +17,7 @@
   <depend>sensor_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
 

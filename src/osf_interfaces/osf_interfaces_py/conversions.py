@@ -13,10 +13,11 @@ from __future__ import annotations
 import array
 
 import numpy as np
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Pose, Vector3
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from osf_interfaces.arrays import (  # noqa: F401  (re-exported for nodes)
     TABLE_FRAME,
@@ -213,6 +214,55 @@ def arrays_to_calibrated_camera(cam: CameraArrays) -> CalibratedCamera:
         name=cam.name, camera_info=intrinsics_to_camera_info(cam.intrinsics),
         table_from_camera=array_to_pose(cam.table_from_camera, f"camera {cam.name!r} pose"),
         reprojection_error_px=float(cam.reprojection_error_px))
+
+
+# --- joints ------------------------------------------------------------------------------------
+
+
+def joint_trajectory_to_arrays(msg: JointTrajectory) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(joint names, times from start (K,) in s, positions (K, J)) of a position trajectory."""
+    names = list(msg.joint_names)
+    if any(len(p.positions) != len(names) for p in msg.points):
+        raise ConversionError(f"every trajectory point needs one position per joint "
+                              f"({len(names)} joints)")
+    times = np.array([p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec
+                      for p in msg.points], dtype=np.float64)
+    positions = np.array([list(p.positions) for p in msg.points],
+                         dtype=np.float64).reshape(len(msg.points), len(names))
+    return names, times, positions
+
+
+def arrays_to_joint_trajectory(names, times, positions) -> JointTrajectory:
+    """Positions (K, J) reached ``times`` (K,) seconds from the start; the stamp is zero, which
+    a joint_trajectory_controller reads as: start on receipt."""
+    msg = JointTrajectory(joint_names=list(names))
+    for t, q in zip(times, positions, strict=True):
+        sec, nanosec = divmod(int(round(float(t) * 1e9)), 1_000_000_000)
+        msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in q],
+                                               time_from_start=Duration(sec=sec,
+                                                                        nanosec=nanosec)))
+    return msg
+
+
+def joint_state_to_array(msg: JointState, names) -> np.ndarray:
+    """Positions of ``names``, in that order (a joint state may hold other joints too, in any
+    order)."""
+    if len(msg.position) != len(msg.name):
+        raise ConversionError(f"joint state has {len(msg.name)} names but {len(msg.position)} "
+                              "positions")
+    index = {n: i for i, n in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise ConversionError(f"joint state lacks the joints {missing}")
+    return np.array([msg.position[index[n]] for n in names], dtype=np.float64)
+
+
+def arrays_to_joint_state(names, positions, velocities, stamp: Time | None = None) -> JointState:
+    msg = JointState(name=list(names), position=[float(v) for v in positions],
+                     velocity=[float(v) for v in velocities])
+    if stamp is not None:
+        msg.header.stamp = stamp
+    return msg
 
 
 # --- scenes ------------------------------------------------------------------------------------

@@ -17,6 +17,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from osf_interfaces.arrays import pose_to_matrix
+from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
+
 JOINT_NAMES = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 
 # Space-frame screw axes, rows (w, v), and the home pose M of the end-effector frame
@@ -96,6 +99,16 @@ def space_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
             J[3:, i] = _skew(T[:3, 3]) @ Rw + T[:3, :3] @ SCREW_AXES[i, 3:]
         T = T @ E
     return J, T @ HOME
+
+
+def load_mount(path) -> np.ndarray:
+    """The table-from-base 4x4 of a vx300s mount file (``calib/README.md``); a file for another
+    robot is refused, since these kinematics are the vx300s's."""
+    mount = load_robot_mount(path)
+    if mount.robot_model != "vx300s":
+        raise CalibrationFileError(f"{path} is for a {mount.robot_model!r}; these kinematics "
+                                   "are the vx300s's only")
+    return pose_to_matrix(mount.table_from_base)
 
 
 def _tilt(axis: np.ndarray) -> float:

@@ -29,14 +29,14 @@ from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
 from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import CalibrationFileError, load_calibration, load_robot_mount
+from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import MaskLabels, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.episode import Episode, EpisodeState
 from osf_sim_bridge.joint_trajectory import TrajectoryError
 from osf_sim_bridge.nodes.share import installed_calibration
-from osf_sim_bridge.vx300s import JOINT_NAMES, PusherTool
+from osf_sim_bridge.vx300s import JOINT_NAMES, PusherTool, load_mount
 from osf_sim_bridge.world import ArmMount, WorldConfig
 
 MODES = ("lockstep", "continuous")
@@ -90,9 +90,7 @@ class PyBulletBridge(Node):
             cams = [c.scaled(s.render_width, s.render_height) for c in cams]
         arm = None
         if s.pusher == "vx300s":
-            mount = load_robot_mount(s.mount_file)
-            arm = ArmMount(conv.pose_to_matrix(mount.table_from_base),
-                           PusherTool(offset=s.tool_offset))
+            arm = ArmMount(load_mount(s.mount_file), PusherTool(offset=s.tool_offset))
         self.episode = Episode(
             cams, WorldConfig(pusher_max_speed=s.max_speed, settle_steps=s.settle_steps),
             light=Light(direction=s.light_direction, shadow=s.shadow), ycb_root=s.ycb_root or None,
@@ -219,13 +217,9 @@ class PyBulletBridge(Node):
             self._command, self._command_time = v, time.monotonic()
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        times = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
         try:
-            if any(len(p.positions) != len(msg.joint_names) for p in msg.points):
-                raise TrajectoryError("every point needs one position per joint")
-            self.episode.world.send_arm_trajectory(msg.joint_names, times,
-                                                   [list(p.positions) for p in msg.points])
-        except TrajectoryError as err:
+            self.episode.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
+        except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"joint trajectory refused: {err}")
 
     def _on_control_tick(self) -> None:
@@ -238,10 +232,8 @@ class PyBulletBridge(Node):
         for _ in range(substeps):
             world.physics_step(self._command)
         if self._joints_pub is not None:
-            q, qd = world.arm_joint_state()
-            msg = JointState(name=list(JOINT_NAMES), position=q.tolist(), velocity=qd.tolist())
-            msg.header.stamp = self.get_clock().now().to_msg()
-            self._joints_pub.publish(msg)
+            self._joints_pub.publish(conv.arrays_to_joint_state(
+                JOINT_NAMES, *world.arm_joint_state(), self.get_clock().now().to_msg()))
 
     # --- publishing ------------------------------------------------------------------------
     def _publish_observation(self):

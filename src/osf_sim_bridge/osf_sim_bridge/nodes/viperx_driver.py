@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -22,10 +21,10 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from osf_interfaces import conversions as conv
-from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
+from osf_interfaces.calibration_file import CalibrationFileError
 from osf_sim_bridge.joint_trajectory import JointPath
 from osf_sim_bridge.nodes.share import installed_calibration
 from osf_sim_bridge.pusher_driver import (
@@ -35,7 +34,7 @@ from osf_sim_bridge.pusher_driver import (
     DriverError,
     PusherDriver,
 )
-from osf_sim_bridge.vx300s import JOINT_NAMES, PusherKinematics, PusherTool
+from osf_sim_bridge.vx300s import JOINT_NAMES, PusherKinematics, PusherTool, load_mount
 
 
 class ViperXDriver(Node):
@@ -117,11 +116,7 @@ class ViperXDriver(Node):
                                               "halt when joint states are older, s")))
         if not self.control_rate > 0:
             raise ValueError(f"control_rate must be positive, got {self.control_rate}")
-        mount = load_robot_mount(self.mount_file)
-        if mount.robot_model != "vx300s":
-            raise ValueError(f"{self.mount_file} is for a {mount.robot_model!r}; this driver "
-                             "knows the vx300s only")
-        kinematics = PusherKinematics(conv.pose_to_matrix(mount.table_from_base),
+        kinematics = PusherKinematics(load_mount(self.mount_file),
                                       PusherTool(offset=tuple(tool_offset)))
         return config, kinematics
 
@@ -139,27 +134,16 @@ class ViperXDriver(Node):
         if path is None:
             return
         times, positions = path.points_after(time.monotonic(), self.driver.config.waypoint_dt)
-        msg = JointTrajectory()  # a zero stamp: start on receipt
-        msg.joint_names = list(JOINT_NAMES)
-        for t, q in zip(times, positions, strict=True):
-            sec = int(t)
-            msg.points.append(JointTrajectoryPoint(
-                positions=[float(v) for v in q],
-                time_from_start=Duration(sec=sec, nanosec=int(round((t - sec) * 1e9)))))
-        self.trajectory_pub.publish(msg)
+        self.trajectory_pub.publish(conv.arrays_to_joint_trajectory(JOINT_NAMES, times,
+                                                                    positions))
 
     # --- callbacks -------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
         try:
-            if len(msg.position) != len(msg.name):
-                raise CommandRefused(f"{len(msg.name)} names but {len(msg.position)} positions")
-            missing = [n for n in JOINT_NAMES if n not in msg.name]
-            if missing:
-                raise CommandRefused(f"missing joints {missing}")
-            q = np.array([msg.position[list(msg.name).index(n)] for n in JOINT_NAMES])
+            q = conv.joint_state_to_array(msg, JOINT_NAMES)
             now = time.monotonic()
             self._send(self.driver.joint_state(q, now))
-        except CommandRefused as err:
+        except (conv.ConversionError, CommandRefused) as err:
             self.get_logger().warning(f"ignoring joint state: {err}", throttle_duration_sec=2.0)
             return
         if not self._started and self.start_on_launch:
