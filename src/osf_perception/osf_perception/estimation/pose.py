@@ -272,14 +272,12 @@ def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation, steps: int =
     from scipy.spatial.transform import Rotation
 
     poses = poses.copy()
-    if about_estimate:
-        turns = Rotation.from_euler("z", ((np.arange(steps) - steps // 2) * np.pi / steps)[:, None])
-    else:
-        yaws = Rotation.from_euler("z", (np.arange(steps) * np.pi / steps)[:, None])
+    first = -(steps // 2) if about_estimate else 0
+    turns = Rotation.from_euler("z", ((np.arange(steps) + first) * np.pi / steps)[:, None])
     for k in range(len(poses)):
         trials = np.repeat(poses[None], steps, axis=0)
-        trials[:, k, 3:] = (turns * Rotation.from_quat(poses[k, 3:]) if about_estimate
-                            else yaws).as_quat()
+        start = Rotation.from_quat(poses[k, 3:]) if about_estimate else Rotation.identity()
+        trials[:, k, 3:] = (turns * start).as_quat()
         losses = scorer(trials, obs, "iou")
         if about_estimate and losses[steps // 2] <= losses.min():
             continue  # the estimate itself is (one of) the best: keep it exactly
@@ -307,10 +305,16 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
     history, renders = [], 1
     blocks = ([slice(7 * k, 7 * k + 7) for k in range(n)] if search.per_object
               else [slice(0, 7 * n)])
-    for b, block in enumerate(blocks):
-        x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block, box[block],
-                                        seed + b, history)
-        renders += r
+
+    def search_blocks(x, best_loss, first_seed):
+        nonlocal renders
+        for b, block in enumerate(blocks):
+            x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block,
+                                            box[block], first_seed + b, history)
+            renders += r
+        return x, best_loss
+
+    x, best_loss = search_blocks(x, best_loss, seed)
     if search.yaw_sweep and obs.labels is not None:
         poses = params_to_poses(x[None], n)[0]
         swept = _sweep_yaw(scorer, poses, obs, search.yaw_sweep, about_estimate=True)
@@ -319,10 +323,7 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
             x = poses_to_params(swept, models)
             best_loss = float(scorer(params_to_poses(x[None], n), obs, search.loss)[0])
             renders += 1
-            for b, block in enumerate(blocks):
-                x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block,
-                                                box[block], seed + len(blocks) + b, history)
-                renders += r
+            x, best_loss = search_blocks(x, best_loss, seed + len(blocks))
     return PoseEstimate(params_to_poses(x[None], n)[0], best_loss,
                         time.perf_counter() - t0, renders, history)
 
