@@ -104,13 +104,18 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
             answer = call(node, goal_client, SetGoalFromImage.Request(
                 goal_observation=unmasked))
             assert not answer.success and "no masks" in answer.message
-            # An observation without views, offered until one gets past the node's queue
-            # (depth 2, shared with the ingest's), and real ones still tracked after it.
-            for _ in range(6):
-                bad.publish(Observation())
-                latest.msgs.pop("/osf/scene", None)
-                latest.wait("/osf/scene", 60.0)
             assert all(p.proc.poll() is None for p in (b, i, e))
+
+            # An observation without views is logged and dropped, and a real one is still
+            # tracked after it. The ingest is stopped first so that its observations cannot
+            # push ours out of the node's queue (depth 2) while it estimates.
+            i.stop()
+            bad.publish(Observation())
+            observation.step = 1000
+            bad.publish(observation)
+            spin_until(node, lambda: getattr(latest.msgs.get("/osf/scene"), "step", 0) == 1000,
+                       60.0, "the scene of observation 1000")
+            assert all(p.proc.poll() is None for p in (b, e))
         finally:
             node.destroy_node()
         e.stop()
