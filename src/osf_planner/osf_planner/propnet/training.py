@@ -4,7 +4,8 @@ the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best 
 State errors are measured in the units of one action's typical motion (the training data's
 standard deviation of planar displacement for positions, of yaw change for rotations), so
 positions and orientations weigh alike. Each training window is turned by a random yaw about
-the table's axis (ours, ``turn_scenes``). Resumable: a checkpoint after every epoch.
+the table's axis (ours, ``turn_scenes``), and windows in which the pusher reaches no object are
+left out (ours, ``reaching``: they carry no gradient). Resumable: a checkpoint after every epoch.
 Console script: ``train_dynamics --preset quick|full``.
 """
 
@@ -21,6 +22,7 @@ import torch
 from tqdm import tqdm
 
 from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
+from osf_planner.propnet.graph import edges
 from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics
 from osf_planner.propnet.rotations import rotation_between
 from osf_sim_bridge.scenes import SceneConfig
@@ -45,12 +47,14 @@ class TrainPreset:
 
 # quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
 # actions, too few in a small set, so its short trajectories start the pusher among the objects
-# (and settle for 1 s instead of 1000 steps); full follows the appendix.
+# (and settle for 1 s instead of 1000 steps); full follows the appendix, which leaves the
+# number of trajectories open: 1000 left the 3-step error at 0.47 of not moving, data-bound
+# (training loss falling, validation flat from epoch 19).
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
                          world=WorldConfig(settle_steps=240)),
-    "full": TrainPreset("full", trajectories=1000, steps=50, epochs=30),
+    "full": TrainPreset("full", trajectories=3000, steps=50, epochs=30),
 }
 
 
@@ -70,6 +74,21 @@ def state_error(model: PropNetDynamics, pred: torch.Tensor, true: torch.Tensor) 
     pos = (pred[..., :3] - true[..., :3]) / pos_scale
     rot = rotation_between(pred[..., 3:], true[..., 3:]) / rot_scale
     return torch.cat([pos, rot], -1) ** 2
+
+
+@torch.no_grad()
+def reaching(model: PropNetDynamics, w: Windows) -> torch.Tensor:
+    """(W,) bool: windows in which the pusher reaches some object at one of the true states.
+
+    The others cost the same whatever the weights (an unreached object is left where it is),
+    so training on them only dilutes the batches: on the appendix's random walk more than half
+    of all windows."""
+    keep = torch.zeros(len(w), dtype=torch.bool)
+    for k in range(w.actions.shape[1]):
+        feats = model.features(w.poses[:, k], w.pusher[:, k], w.actions[:, k], w.bbox_min,
+                               w.bbox_max)
+        keep |= model.reached(edges(feats, model.config.edge_margin)).any(1)
+    return keep
 
 
 def rollout_loss(model: PropNetDynamics, w: Windows) -> torch.Tensor:
@@ -107,7 +126,8 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
     model = PropNetDynamics(preset.model)
     model.set_normalisation(*normalisation(train_traj, preset.model.pusher_radius,
                                            preset.model.pusher_height))
-    train, val = train_traj.windows(preset.rollout), val_traj.windows(preset.rollout)
+    every, val = train_traj.windows(preset.rollout), val_traj.windows(preset.rollout)
+    train = every.subset(torch.nonzero(reaching(model, every)).squeeze(1))
     optimiser = torch.optim.Adam(model.parameters(), lr=preset.learning_rate)
     out.parent.mkdir(parents=True, exist_ok=True)
     checkpoint = out.with_suffix(".checkpoint.pt")
@@ -153,6 +173,7 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
     model.eval()
     report = {k: v for k, v in best.items() if k != "state"}
     report.update(preset=preset.name, seed=seed, train_windows=len(train),
+                  train_windows_all=len(every),
                   validation_windows=len(val), train_trajectories=len(train_traj),
                   validation_trajectories=len(val_traj), history=history,
                   seconds=time.perf_counter() - t0)
