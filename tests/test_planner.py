@@ -18,7 +18,7 @@ from osf_planner.propnet.rotations import (
     rotvec_to_quat,
     yaw_of,
 )
-from osf_planner.propnet.training import PRESETS, evaluate
+from osf_planner.propnet.training import PRESETS, evaluate, reaching
 from osf_planner.task import run_episode, sample_task
 from osf_sim_bridge.world import World
 
@@ -114,6 +114,21 @@ def test_model_shapes_and_the_pusher_moves_by_its_action():
     assert float(edge[0, 0]) == pytest.approx(0.4)
 
 
+def test_training_keeps_the_windows_where_the_pusher_reaches_an_object():
+    poses, _, lo, hi = scene([[0.0, 0.0], [0.0, 0.3]], [0.0, 0.0])
+    far, near = [0.3, -0.3], [-0.08, 0.0]   # the second 2 cm from the box's side
+    windows = []
+    for start in (far, near):
+        # Three steps of 0.1 m/s toward -x: the far pusher never comes near a box.
+        pusher = torch.tensor([[start[0] - 0.1 * k * 50 / 240, start[1], 0.002]
+                               for k in range(4)])
+        windows.append(Windows(poses.expand(4, 2, 7)[None], pusher[None],
+                               torch.tensor([[[-0.1, 0.0]] * 3]), lo, hi))
+    both = Windows(*(torch.cat([getattr(w, f) for w in windows]) for f in
+                     ("poses", "pusher", "actions", "bbox_min", "bbox_max")))
+    assert reaching(PropNetDynamics(), both).tolist() == [False, True]
+
+
 def test_model_files_round_trip_and_refuse_damage(tmp_path):
     model = PropNetDynamics(DynamicsConfig(hidden=16))
     model.set_normalisation(torch.rand(16), torch.rand(16) + 0.5, torch.rand(6), torch.rand(6))
@@ -141,9 +156,12 @@ def test_noise_has_the_configured_variance_and_correlation():
     assert samples_for(3) == 800 and samples_for(2) == samples_for(4) == 400
 
 
-def test_mppi_drives_a_point_mass_to_its_goal():
+# Arrived, it hovers within the sampling noise: one step of sigma = 0.2 m/s is 4 cm, which the
+# range-scaled weights average down more (they also move it to the goal more slowly).
+@pytest.mark.parametrize("cost_scale, hover", [("median", 0.06), ("range", 0.04)])
+def test_mppi_drives_a_point_mass_to_its_goal(cost_scale, hover):
     goal, dt = torch.tensor([0.25, -0.15]), 0.2
-    mppi = MPPI(MPPIConfig(horizon=15, samples=300), seed=1)
+    mppi = MPPI(MPPIConfig(horizon=15, samples=300, cost_scale=cost_scale), seed=1)
     x = torch.tensor([-0.1, 0.1])
     dists = []
     for _ in range(25):
@@ -156,8 +174,20 @@ def test_mppi_drives_a_point_mass_to_its_goal():
         x = x + plan[0] * dt
         mppi.shift()
         dists.append(float(torch.linalg.norm(x - goal)))
-    # From 0.42 m away it arrives, then hovers within the sampling noise (sigma 0.2 m/s).
-    assert min(dists) < 0.015 and max(dists[-8:]) < 0.04, dists
+    assert min(dists) < 0.015 and max(dists[-8:]) < hover, dists   # from 0.42 m away
+
+
+def test_median_scaled_weights_follow_the_best_samples_whatever_the_worst_do():
+    # One good plan, 700 middling ones, 99 disasters (a push that throws an object away).
+    costs = torch.cat([torch.zeros(1), torch.full((700,), 0.3), torch.full((99,), 10.0)])
+    by_range = MPPI(MPPIConfig(cost_scale="range")).weights(costs)
+    by_median = MPPI(MPPIConfig(cost_scale="median")).weights(costs)
+    assert float(by_range[0]) < 0.01       # the middling ones carry the mean
+    assert float(by_median[0]) > 0.9       # the good one does
+    for w in (by_range, by_median):
+        assert float(w.sum()) == pytest.approx(1.0) and float(w[-99:].sum()) < 0.01
+    with pytest.raises(ValueError, match="cost_scale"):
+        MPPIConfig(cost_scale="mean")
 
 
 def test_goal_cost_prefers_reaching_the_goal():

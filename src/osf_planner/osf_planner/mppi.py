@@ -9,8 +9,12 @@ appendix replans after every action.
 Noise: N(0, sigma^2) per action dimension with sigma^2 = 0.04, correlated between consecutive
 steps with coefficient beta (the correlated sampler of Nagabandi et al.): an AR(1) process
 n_t = beta * n_{t-1} + sqrt(1 - beta^2) * e_t, which keeps the variance at sigma^2 and makes
-corr(n_t, n_{t-1}) = beta exactly. Costs are normalised to [0, 1] over the samples before the
-exponential, so gamma means the same whatever the cost's units.
+corr(n_t, n_{t-1}) = beta exactly. Costs are normalised over the samples before the
+exponential, so gamma means the same whatever the cost's units: ours (the appendix gives gamma,
+not the cost's scale) maps the best sample to 0 and the median one to 1. Mapping the worst one to
+1 instead (``cost_scale="range"``) let a few disastrous samples flatten the weights; on held-out
+closed-loop trials (seeds 100-111, not the benchmark's) the pusher then moved at half the speed
+and the final error was 0.085 m against 0.043 m.
 """
 
 from __future__ import annotations
@@ -31,6 +35,8 @@ class MPPIConfig:
     beta: float = 0.5              # appendix section 5
     action_limit: float = 0.3      # m/s per axis: the velocities the dynamics were trained on
     action_dims: int = 2
+    cost_scale: str = "median"     # what gamma's costs are divided by: "median" (median - min)
+                                   # or "range" (max - min); see MPPI.weights
 
     def __post_init__(self):
         if self.horizon < 1 or self.samples < 2:
@@ -39,6 +45,8 @@ class MPPIConfig:
             raise ValueError(f"beta must lie in [0, 1), got {self.beta}")
         if self.noise_variance <= 0 or self.gamma <= 0 or self.action_limit <= 0:
             raise ValueError("noise_variance, gamma and action_limit must be positive")
+        if self.cost_scale not in ("range", "median"):
+            raise ValueError(f"cost_scale must be 'range' or 'median', got {self.cost_scale!r}")
 
 
 def samples_for(objects: int) -> int:
@@ -82,11 +90,19 @@ class MPPI:
         if not finite.any():
             raise FloatingPointError("every MPPI rollout's cost is NaN or infinite")
         costs = torch.where(finite, costs, costs[finite].max())
-        spread = (costs.max() - costs.min()).clamp(min=1e-12)
-        weights = torch.softmax(-c.gamma * (costs - costs.min()) / spread, 0)
+        weights = self.weights(costs)
         self.mean = (weights[:, None, None] * actions).sum(0)
         self.last_costs = costs
         return self.mean.clone()
+
+    def weights(self, costs: torch.Tensor) -> torch.Tensor:
+        """softmax(-gamma * (cost - min) / scale). With scale the range, a few disastrous
+        samples stretch it and the hundreds of middling ones outweigh the good few: the mean
+        plan barely moves. Scaled by median - min, the better half of the samples spans
+        [0, 1] whatever the worst do."""
+        low = costs.min()
+        top = costs.max() if self.config.cost_scale == "range" else costs.median()
+        return torch.softmax(-self.config.gamma * (costs - low) / (top - low).clamp(min=1e-12), 0)
 
     def shift(self) -> None:
         """Drop the executed first action; the remaining plan warm-starts the next."""

@@ -102,7 +102,9 @@ class Planner(Node):
             noise_variance=float(declare("noise_variance", 0.04, "sampling noise variance "
                                          "per action dimension, (m/s)^2")),
             beta=float(declare("beta", 0.5, "noise correlation between consecutive steps")),
-            action_limit=float(declare("action_limit", 0.3, "velocity bound per axis, m/s")))
+            action_limit=float(declare("action_limit", 0.3, "velocity bound per axis, m/s")),
+            cost_scale=declare("cost_scale", "median", "gamma's costs are divided by median - "
+                               "min (median) or max - min (range) over the samples"))
         self.mppi_samples_auto = samples == 0
         self.cost = CostConfig(
             final_weight=float(declare("final_weight", 1.0, "weight of the horizon's end")),
