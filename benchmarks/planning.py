@@ -3,12 +3,15 @@
 1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on the held-out
    trajectories of the preset's data, beside `no_motion_pos_err_mm` (predicting no motion) on
    the same windows (target: at most a quarter of it).
-2. `replan_s_median`: one MPPI replan, 800 samples x horizon 30, 3 objects, from the start scenes
-   of the first trials; the peer is the same replan with every sampled scene through the network
-   (`skip_unreached` off), timed in the same run.
+2. `replan_s_median`: one MPPI replan as the planner makes it (800 samples x horizon 30,
+   3 objects, `iterations` updates), from the start scenes of the first trials, and
+   `update_s_median` one update alone; the peer is the same replan with every sampled scene
+   through the network (`skip_unreached` off), timed in the same run.
 3. `closed_loop_gt`: the fixed task (osf_planner.task) over --trials seeded trials on ground-truth
    state in the simulator, 50 actions each: final and initial mean position error, mean and
-   standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m).
+   standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m). The
+   peer `closed_loop_gt_appendix_mppi`, same model and trials: one update per replan, costs
+   scaled by their range (the planner before ours).
 Every trial's record is saved under the cache, so an interrupted run resumes.
 Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--trials 30]
 """
@@ -57,6 +60,39 @@ def replan_seconds(model: PropNetDynamics, scenes, config: MPPIConfig, repeats: 
     return times
 
 
+def closed_loop(model, mppi: MPPIConfig, cost: CostConfig, trials: int, actions: int,
+                store: Path) -> list[dict]:
+    """One record per seeded trial, each saved under ``store`` as it ends (resumable)."""
+    store.mkdir(parents=True, exist_ok=True)
+    records = []
+    with World() as world:
+        for seed in tqdm(range(trials), desc=f"closed loop ({store.name})", unit="trial"):
+            path = store / f"trial_{seed:03d}.json"
+            if path.exists():
+                records.append(json.loads(path.read_text()))
+                continue
+            goal = sample_task(world, seed)
+            result = run_episode(world, PushPlanner(model, mppi, cost, seed=seed), goal, actions)
+            record = {"seed": seed, "initial": result.initial_error, "final": result.final_error,
+                      "errors": result.errors.mean(1).tolist(),
+                      "plan_s_median": float(np.median(result.plan_seconds))}
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(record))
+            tmp.replace(path)
+            records.append(record)
+    return records
+
+
+def closed_loop_figures(records: list[dict]) -> dict:
+    final = np.array([r["final"] for r in records])
+    initial = np.array([r["initial"] for r in records])
+    return {"trials": len(records), "final_pos_err_m_mean": float(final.mean()),
+            "final_pos_err_m_se": standard_error(final),
+            "initial_pos_err_m_mean": float(initial.mean()),
+            "initial_pos_err_m_se": standard_error(initial),
+            "plan_s_median": float(np.median([r["plan_s_median"] for r in records]))}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -81,7 +117,6 @@ def main() -> None:
                 "cost": asdict(cost), "model": model_path(cache, preset.name).stat().st_mtime}
     key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
     store = cache / "benchmarks" / "planning" / key
-    store.mkdir(parents=True, exist_ok=True)
 
     # 2. Replanning time, ours and the peer, on the first trials' start scenes.
     scenes = []
@@ -91,45 +126,27 @@ def main() -> None:
             lo, hi = world.bboxes()
             scenes.append((world.object_poses(), world.pusher_position(), lo, hi, goal))
     ours = replan_seconds(model, scenes, mppi, 3)
+    one = replan_seconds(model, scenes, replace(mppi, iterations=1), 3)
     dense = PropNetDynamics(replace(model.config, skip_unreached=False))
     dense.load_state_dict(model.state_dict())
     peer = replan_seconds(dense.eval(), scenes, mppi, 3)
 
-    # 3. Closed loop on ground truth.
-    records = []
-    with World() as world:
-        for seed in tqdm(range(args.trials), desc="closed-loop trials", unit="trial"):
-            path = store / f"trial_{seed:03d}.json"
-            if path.exists():
-                records.append(json.loads(path.read_text()))
-                continue
-            goal = sample_task(world, seed)
-            result = run_episode(world, PushPlanner(model, mppi, cost, seed=seed), goal,
-                                 args.actions)
-            record = {"seed": seed, "initial": result.initial_error, "final": result.final_error,
-                      "errors": result.errors.mean(1).tolist(),
-                      "plan_s_median": float(np.median(result.plan_seconds))}
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(record))
-            tmp.replace(path)
-            records.append(record)
-    final = np.array([r["final"] for r in records])
-    initial = np.array([r["initial"] for r in records])
+    # 3. Closed loop on ground truth, ours and the peer.
+    records = closed_loop(model, mppi, cost, args.trials, args.actions, store)
+    appendix = replace(mppi, iterations=1, cost_scale="range")
+    peer_store = store.parent / f"{key}-appendix-mppi"
+    peer_records = closed_loop(model, appendix, cost, args.trials, args.actions, peer_store)
     figures = {
         "rollout3_pos_err_mm": held_out["rollout_pos_err_mm"],
         "no_motion_pos_err_mm": held_out["no_motion_pos_err_mm"],
         "rollout3_over_no_motion": held_out["rollout_pos_err_mm"]
         / held_out["no_motion_pos_err_mm"],
         "replan_s_median": statistics.median(ours),
+        "update_s_median": statistics.median(one),
         "peer_dense_replan_s_median": statistics.median(peer),
         "speed_ratio_vs_dense": statistics.median(peer) / statistics.median(ours),
-        "closed_loop_gt": {"trials": len(records),
-                           "final_pos_err_m_mean": float(final.mean()),
-                           "final_pos_err_m_se": standard_error(final),
-                           "initial_pos_err_m_mean": float(initial.mean()),
-                           "initial_pos_err_m_se": standard_error(initial),
-                           "plan_s_median": float(np.median([r["plan_s_median"]
-                                                             for r in records]))},
+        "closed_loop_gt": closed_loop_figures(records),
+        "closed_loop_gt_appendix_mppi": closed_loop_figures(peer_records),
     }
     write_results("planning", figures, notes={
         "targets": {"rollout3_pos_err_mm": "<= no_motion_pos_err_mm / 4",

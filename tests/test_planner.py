@@ -188,6 +188,8 @@ def test_median_scaled_weights_follow_the_best_samples_whatever_the_worst_do():
         assert float(w.sum()) == pytest.approx(1.0) and float(w[-99:].sum()) < 0.01
     with pytest.raises(ValueError, match="cost_scale"):
         MPPIConfig(cost_scale="mean")
+    with pytest.raises(ValueError, match="iterations >= 1"):
+        MPPIConfig(iterations=0)
 
 
 def test_goal_cost_prefers_reaching_the_goal():
@@ -215,7 +217,7 @@ def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
     model, _, _ = quick_dynamics
     with World() as world:
         goal = sample_task(world, seed=4)
-        planner = PushPlanner(model, MPPIConfig(horizon=8, samples=64), seed=0)
+        planner = PushPlanner(model, MPPIConfig(horizon=8, samples=64, iterations=2), seed=0)
         result = run_episode(world, planner, goal, actions=3)
     assert result.errors.shape == (4, 3) and result.actions.shape == (3, 2)
     assert np.all(np.abs(result.actions) <= 0.3 + 1e-9) and np.all(np.isfinite(result.actions))

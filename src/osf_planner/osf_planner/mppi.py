@@ -14,7 +14,8 @@ exponential, so gamma means the same whatever the cost's units: ours (the append
 not the cost's scale) maps the best sample to 0 and the median one to 1. Mapping the worst one to
 1 instead (``cost_scale="range"``) let a few disastrous samples flatten the weights; on held-out
 closed-loop trials (seeds 100-111, not the benchmark's) the pusher then moved at half the speed
-and the final error was 0.085 m against 0.043 m.
+and the final error was 0.085 m against 0.043 m. The appendix does one update per replan; two
+(``iterations``, ours) took those trials from 0.042 m to 0.031 m for twice the time (~0.5 s).
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ class MPPIConfig:
     action_dims: int = 2
     cost_scale: str = "median"     # what gamma's costs are divided by: "median" (median - min)
                                    # or "range" (max - min); see MPPI.weights
+    iterations: int = 2            # MPPI updates per replan, each from the last's mean (ours)
 
     def __post_init__(self):
-        if self.horizon < 1 or self.samples < 2:
-            raise ValueError("MPPI needs horizon >= 1 and samples >= 2")
+        if self.horizon < 1 or self.samples < 2 or self.iterations < 1:
+            raise ValueError("MPPI needs horizon >= 1, samples >= 2 and iterations >= 1")
         if not 0.0 <= self.beta < 1.0:
             raise ValueError(f"beta must lie in [0, 1), got {self.beta}")
         if self.noise_variance <= 0 or self.gamma <= 0 or self.action_limit <= 0:

@@ -125,10 +125,11 @@ class PushPlanner:
         return self.plan
 
     def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
-        """Replan from this scene and return the first action (vx, vy), m/s, within bounds;
-        the rest of the plan warm-starts the next call."""
+        """Replan from this scene (``iterations`` MPPI updates) and return the first action
+        (vx, vy), m/s, within bounds; the rest of the plan warm-starts the next call."""
         limit = self.mppi.config.action_limit
-        plan = self.improve(poses, pusher, bbox_min, bbox_max)
+        for _ in range(self.mppi.config.iterations):
+            plan = self.improve(poses, pusher, bbox_min, bbox_max)
         action = plan[0].clamp(-limit, limit).numpy().astype(np.float64)
         self.mppi.shift()
         if not np.all(np.isfinite(action)):

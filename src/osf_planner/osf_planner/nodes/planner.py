@@ -104,7 +104,8 @@ class Planner(Node):
             beta=float(declare("beta", 0.5, "noise correlation between consecutive steps")),
             action_limit=float(declare("action_limit", 0.3, "velocity bound per axis, m/s")),
             cost_scale=declare("cost_scale", "median", "gamma's costs are divided by median - "
-                               "min (median) or max - min (range) over the samples"))
+                               "min (median) or max - min (range) over the samples"),
+            iterations=int(declare("iterations", 2, "closed loop: MPPI updates per replan")))
         self.mppi_samples_auto = samples == 0
         self.cost = CostConfig(
             final_weight=float(declare("final_weight", 1.0, "weight of the horizon's end")),
