@@ -14,8 +14,9 @@ exponential, so gamma means the same whatever the cost's units: ours (the append
 not the cost's scale) maps the best sample to 0 and the median one to 1. Mapping the worst one to
 1 instead (``cost_scale="range"``) let a few disastrous samples flatten the weights; on held-out
 closed-loop trials (seeds 100-111, not the benchmark's) the pusher then moved at half the speed
-and the final error was 0.085 m against 0.043 m. The appendix does one update per replan; two
-(``iterations``, ours) took those trials from 0.042 m to 0.031 m for twice the time (~0.5 s).
+and the final error was 0.085 m against 0.043 m (1000-trajectory dynamics). The appendix does
+one update per replan; two (``iterations``, ours) took those trials from 0.042 m to 0.031 m
+(3000-trajectory dynamics) for twice the time (~0.45 s more).
 """
 
 from __future__ import annotations
