@@ -117,15 +117,12 @@ def test_model_shapes_and_the_pusher_moves_by_its_action():
 def test_training_keeps_the_windows_where_the_pusher_reaches_an_object():
     poses, _, lo, hi = scene([[0.0, 0.0], [0.0, 0.3]], [0.0, 0.0])
     far, near = [0.3, -0.3], [-0.08, 0.0]   # the second 2 cm from the box's side
-    windows = []
-    for start in (far, near):
-        # Three steps of 0.1 m/s toward -x: the far pusher never comes near a box.
-        pusher = torch.tensor([[start[0] - 0.1 * k * 50 / 240, start[1], 0.002]
-                               for k in range(4)])
-        windows.append(Windows(poses.expand(4, 2, 7)[None], pusher[None],
-                               torch.tensor([[[-0.1, 0.0]] * 3]), lo, hi))
-    both = Windows(*(torch.cat([getattr(w, f) for w in windows]) for f in
-                     ("poses", "pusher", "actions", "bbox_min", "bbox_max")))
+    # Three steps of 0.1 m/s toward -x: the far pusher never comes near a box.
+    pusher = torch.tensor([[[x - 0.1 * k * 50 / 240, y, 0.002] for k in range(4)]
+                           for x, y in (far, near)])
+    both = Windows(poses[:, None].expand(2, 4, 2, 7), pusher,
+                   torch.tensor([-0.1, 0.0]).expand(2, 3, 2), lo.expand(2, 2, 3),
+                   hi.expand(2, 2, 3))
     assert reaching(PropNetDynamics(), both).tolist() == [False, True]
 
 

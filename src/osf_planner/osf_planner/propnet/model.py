@@ -84,8 +84,12 @@ class PropNetDynamics(nn.Module):
         self.motion_mean.copy_(torch.as_tensor(motion_mean, dtype=torch.float32))
         self.motion_std.copy_(torch.as_tensor(motion_std, dtype=torch.float32).clamp(min=1e-5))
 
-    def features(self, poses, pusher, action, bbox_min, bbox_max) -> torch.Tensor:
-        return node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
+    def graph(self, poses, pusher, action, bbox_min, bbox_max
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The scene graph of one step: node features (B, N + 1, 16), adjacency (B, N + 1,
+        N + 1)."""
+        feats = node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
+        return feats, edges(feats, self.config.edge_margin)
 
     def motion(self, feats: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
         """(B, N, 6) normalised motion of every object over one action in its heading frame,
@@ -121,8 +125,7 @@ class PropNetDynamics(nn.Module):
     def step(self, poses, pusher, action, bbox_min, bbox_max):
         """One action: (B, N, 7) poses and (B, 3) pusher after ``action`` (B, 2). Only the
         scenes where the pusher reaches some object go through the network."""
-        feats = self.features(poses, pusher, action, bbox_min, bbox_max)
-        adj = edges(feats, self.config.edge_margin)
+        feats, adj = self.graph(poses, pusher, action, bbox_min, bbox_max)
         moving = self.reached(adj)
         if self.config.skip_unreached:
             active = torch.nonzero(moving.any(1)).squeeze(1)

@@ -22,7 +22,6 @@ import torch
 from tqdm import tqdm
 
 from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
-from osf_planner.propnet.graph import edges
 from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics
 from osf_planner.propnet.rotations import rotation_between
 from osf_sim_bridge.scenes import SceneConfig
@@ -85,9 +84,9 @@ def reaching(model: PropNetDynamics, w: Windows) -> torch.Tensor:
     of all windows."""
     keep = torch.zeros(len(w), dtype=torch.bool)
     for k in range(w.actions.shape[1]):
-        feats = model.features(w.poses[:, k], w.pusher[:, k], w.actions[:, k], w.bbox_min,
-                               w.bbox_max)
-        keep |= model.reached(edges(feats, model.config.edge_margin)).any(1)
+        _, adj = model.graph(w.poses[:, k], w.pusher[:, k], w.actions[:, k], w.bbox_min,
+                             w.bbox_max)
+        keep |= model.reached(adj).any(1)
     return keep
 
 
