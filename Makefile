@@ -9,9 +9,10 @@ ENV := source tools/env.sh
 setup:
 	@tools/bootstrap.sh
 
+# Lint first: a lint error fails in seconds, not after the ten minutes of tests.
 test: setup
-	@$(ENV) && python -m pytest
 	@$(ENV) && ruff check .
+	@$(ENV) && python -m pytest
 
 lint: setup
 	@$(ENV) && ruff check .

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+from osf_common.atomic import atomic_write_json
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -56,8 +58,6 @@ def write_results(area: str, figures: dict, notes: dict | None = None) -> Path:
     doc = {"benchmark": area, "figures": figures, "notes": notes or {},
            "command": " ".join([Path(sys.executable).name, *sys.argv]),
            "machine": machine(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=2) + "\n")
-    tmp.replace(out)
+    atomic_write_json(out, doc)
     print(json.dumps(doc["figures"], indent=2))
     return out

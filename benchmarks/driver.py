@@ -4,7 +4,7 @@
    them, each seeded by the solution 8 mm back along a push (0.4 m/s at 50 Hz), over random
    straight pushes across the workspace; beside it a cold solve from a generic posture and the
    peer, the same solver with a finite-difference Jacobian, on the same targets.
-2. `tracking_err_mm_mean`: --trials scenes of the fixed task (osf_planner.task objects) with the
+2. `tracking_err_mm_mean`: --trials scenes of the fixed task (osf_common.task objects) with the
    simulated arm as the pusher; the driver takes the arm to its ready pose, the planner plans 30
    actions open loop (the paper's real-robot mode) with the cached dynamics, and the driver
    executes them in action mode, the loop as the nodes run it (joint states at 100 Hz, the
@@ -32,18 +32,18 @@ import numpy as np
 from scipy.optimize import least_squares
 from tqdm import tqdm
 
+from osf_common.cache import default_cache_dir
+from osf_common.task import TASK_OBJECTS
 from osf_planner.mppi import MPPIConfig
-from osf_planner.planner import CostConfig, PushPlanner, position_errors
-from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
-from osf_planner.propnet.training import PRESETS, model_path, train_dynamics
-from osf_planner.task import TASK_OBJECTS
+from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
+from osf_planner.propnet.training import PRESETS, train_dynamics
+from osf_planner.push_planner import CostConfig, PushPlanner, position_errors
+from osf_sim_bridge.arm_in_loop import SimulatedArm, run_in_loop
 from osf_sim_bridge.catalogue import object_spec
-from osf_sim_bridge.pusher_driver import DriverConfig, PusherDriver
 from osf_sim_bridge.scenes import sample_scene
-from osf_sim_bridge.shards import default_cache_dir
-from osf_sim_bridge.sim_arm import SimulatedArm, run_in_loop
-from osf_sim_bridge.vx300s import PusherKinematics, load_mount
 from osf_sim_bridge.world import ArmMount, World, WorldConfig
+from osf_viperx.pusher_driver import DriverConfig, PusherDriver
+from osf_viperx.vx300s import PusherKinematics, load_mount
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -231,7 +231,7 @@ def watchdog_stops(stops: int) -> list[float]:
         node.create_subscription(PointStamped, "/pusher/state", lambda m: states.append(
             (time.monotonic(), np.array([m.point.x, m.point.y]))), 50)
         pub = node.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
-        driver = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args",
+        driver = [executable("osf_viperx", "viperx_driver"), "--ros-args",
                   "-p", "mode:=continuous", "-p", "command_timeout:=0.2",
                   "-p", "sleep_on_shutdown:=false"]
         fake = python_script(REPO / "tests" / "fake_arm_controller.py")

@@ -35,6 +35,9 @@ import torch
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from osf_common.atomic import atomic_write_json
+from osf_common.cache import default_cache_dir
+from osf_common.task import TASK_OBJECTS
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import SIM_LIGHT, estimate_light
@@ -43,27 +46,25 @@ from osf_perception.estimation.pose import (
     REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
-    Observation,
+    ObservedViews,
     combine_losses,
     estimate_poses,
     image_error,
     iou_loss,
     refine_estimate,
 )
-from osf_perception.kiloosf.model import KiloOSF
+from osf_perception.kiloosf.model import KiloOSF, model_path
 from osf_perception.kiloosf.renderer import RenderLight
-from osf_perception.kiloosf.training import model_path
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
-from osf_sim_bridge.shards import default_cache_dir
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-OBJECTS = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
+OBJECTS = list(TASK_OBJECTS)
 SIZE = 128
 
 
@@ -82,7 +83,7 @@ class OracleScorer:
             self._cameras[key] = [SimCamera.from_calibration(c) for c in cams]
         return self._cameras[key]
 
-    def __call__(self, poses: np.ndarray, obs: Observation, loss: str) -> np.ndarray:
+    def __call__(self, poses: np.ndarray, obs: ObservedViews, loss: str) -> np.ndarray:
         cams = self._sim_cameras(obs.cameras)
         labels, rgb = [], []
         for p in poses:
@@ -161,7 +162,7 @@ def simulate_scene(seed: int, steps: int):
             if step:
                 world.step(d * speed)
             renders = [world.render(c, sim_light) for c in sims]
-            frames.append((world.object_poses(), Observation(
+            frames.append((world.object_poses(), ObservedViews(
                 cams, np.stack([r.rgb for r in renders]), np.stack([r.labels for r in renders]),
                 RenderLight(direction=light_dir), background)))
     return frames, light_dir, sim_light
@@ -195,7 +196,7 @@ def run_scene(seed: int, models, steps: int, with_oracle: bool, searches: dict) 
                                     ("tracking_mse", searches["tracking_mse"], False)):
             poses, errs, secs = first.poses, [], []
             for i, (truth, obs) in enumerate(frames[1:], start=1):
-                view = obs if masks else Observation(obs.cameras, obs.rgb, None, obs.light,
+                view = obs if masks else ObservedViews(obs.cameras, obs.rgb, None, obs.light,
                                                      obs.background)
                 result = estimate_poses(objects, view, search, poses, seed=seed * 100 + i,
                                         scorer=scorer)
@@ -276,9 +277,7 @@ def main() -> None:
         record = json.loads(path.read_text()) if path.exists() else None
         if record is None or (with_oracle and "oracle" not in record):
             record = run_scene(seed, models, args.steps, with_oracle, searches)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(record))
-            tmp.replace(path)
+            atomic_write_json(path, record, indent=None)
         records.append(record)
     figures = summarise(records, "ours")
     oracle = summarise(records, "oracle")

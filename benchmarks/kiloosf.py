@@ -17,23 +17,24 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from osf_common.cache import default_cache_dir
+from osf_common.task import TASK_OBJECTS
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
-from osf_perception.kiloosf.model import KiloOSF, ModelFileError
+from osf_perception.kiloosf.model import KiloOSF, ModelFileError, model_path
 from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, render_views
 from osf_perception.kiloosf.silhouette import render_silhouettes
-from osf_perception.kiloosf.training import PRESETS, model_path, train_object
+from osf_perception.kiloosf.training import PRESETS, train_object
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
-from osf_sim_bridge.shards import default_cache_dir
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import median_time, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-OBJECTS = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
+OBJECTS = list(TASK_OBJECTS)
 
 
 def iou(a: np.ndarray, b: np.ndarray) -> float:

@@ -7,7 +7,7 @@
    3 objects, `iterations` updates), from the start scenes of the first trials, and
    `update_s_median` one update alone; the peer is the same replan with every sampled scene
    through the network (`skip_unreached` off), timed in the same run.
-3. `closed_loop_gt`: the fixed task (osf_planner.task) over --trials seeded trials on ground-truth
+3. `closed_loop_gt`: the fixed task (osf_bringup.trials) over --trials seeded trials on ground-truth
    state in the simulator, 50 actions each: final and initial mean position error, mean and
    standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m). The
    peer `closed_loop_gt_appendix_mppi`, same model and trials: one update per replan, costs
@@ -30,13 +30,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from osf_bringup.trials import run_trial, sample_task
+from osf_common.cache import default_cache_dir
+from osf_common.task import EPISODE_ACTIONS
 from osf_planner.mppi import MPPIConfig
-from osf_planner.planner import CostConfig, PushPlanner
 from osf_planner.propnet.dataset import load_trajectories, split
-from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
-from osf_planner.propnet.training import PRESETS, data_dir, evaluate, model_path, train_dynamics
-from osf_planner.task import EPISODE_ACTIONS, run_episode, sample_task
-from osf_sim_bridge.shards import default_cache_dir
+from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
+from osf_planner.propnet.training import PRESETS, data_dir, evaluate, train_dynamics
+from osf_planner.push_planner import CostConfig, PushPlanner
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -72,7 +73,7 @@ def closed_loop(model, mppi: MPPIConfig, cost: CostConfig, trials: int, actions:
                 records.append(json.loads(path.read_text()))
                 continue
             goal = sample_task(world, seed)
-            result = run_episode(world, PushPlanner(model, mppi, cost, seed=seed), goal, actions)
+            result = run_trial(world, PushPlanner(model, mppi, cost, seed=seed), goal, actions)
             record = {"seed": seed, "initial": result.initial_error, "final": result.final_error,
                       "errors": result.errors.mean(1).tolist(),
                       "plan_s_median": float(np.median(result.plan_seconds))}

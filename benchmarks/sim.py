@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as pb
 from tqdm import tqdm
 
+from osf_common.task import TASK_OBJECTS
 from osf_interfaces.calibration_file import load_calibration
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
@@ -28,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import median_time, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
+NAMES = list(TASK_OBJECTS)
 
 
 def main() -> None:

@@ -16,9 +16,9 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from osf_interfaces import conversions as conv
-from osf_sim_bridge.joint_trajectory import TrajectoryError
-from osf_sim_bridge.sim_arm import SimulatedArm
-from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE, load_mount
+from osf_sim_bridge.arm_in_loop import SimulatedArm
+from osf_viperx.joint_trajectory import TrajectoryError
+from osf_viperx.vx300s import JOINT_NAMES, SLEEP_POSE, load_mount
 
 from ros_harness import REPO
 

@@ -178,3 +178,40 @@ def test_joint_trajectory_and_state_round_trips_and_checks():
         conv.joint_state_to_array(state, ["a", "c"])
     with pytest.raises(conv.ConversionError, match="2 positions"):
         conv.joint_state_to_array(JointState(name=["a", "b", "c"], position=[0.0, 1.0]), names)
+
+
+def test_pusher_command_round_trip_and_refusals():
+    msg = conv.planar_velocity_to_twist([0.1, -0.2])
+    assert msg.header.frame_id == conv.TABLE_FRAME
+    v, not_planar = conv.twist_to_planar_velocity(msg)
+    np.testing.assert_array_equal(v, [0.1, -0.2])
+    assert not not_planar
+    msg.twist.angular.z = 0.5                        # ignored by a planar pusher, but flagged
+    assert conv.twist_to_planar_velocity(msg)[1]
+    msg.twist.linear.z = float("nan")                # NaN anywhere: refused
+    with pytest.raises(conv.ConversionError, match="NaN or inf"):
+        conv.twist_to_planar_velocity(msg)
+    other = conv.planar_velocity_to_twist([0.1, 0.0])
+    other.header.frame_id = "map"
+    with pytest.raises(conv.ConversionError, match="'table' frame.*'map'"):
+        conv.twist_to_planar_velocity(other)
+    with pytest.raises(conv.ConversionError, match="finite"):
+        conv.planar_velocity_to_twist([np.inf, 0.0])
+
+
+def test_pusher_state_round_trip_and_refusals():
+    msg = conv.array_to_pusher_state([0.05, -0.1, 0.002])
+    np.testing.assert_array_equal(conv.pusher_state_to_array(msg), [0.05, -0.1, 0.002])
+    msg.point.y = float("inf")
+    with pytest.raises(conv.ConversionError, match="pusher state holds NaN or inf"):
+        conv.pusher_state_to_array(msg)
+
+
+def test_light_round_trip_and_refusals():
+    light = conv.LightArrays([0.3, -0.4, 0.85], [0.0, 0.0, 0.0], 1.2, 0.004)
+    back = conv.light_to_arrays(conv.arrays_to_light(light))
+    np.testing.assert_array_equal(back.position, light.position)
+    np.testing.assert_array_equal(back.look_at, light.look_at)
+    assert (back.intensity, back.loss) == (1.2, 0.004)
+    with pytest.raises(conv.ConversionError, match="light estimate holds NaN"):
+        conv.LightArrays([np.nan, 0, 1], [0, 0, 0])

@@ -13,7 +13,7 @@ from osf_perception.estimation.pose import (
     REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
-    Observation,
+    ObservedViews,
     PoseSearch,
     estimate_poses,
     params_to_poses,
@@ -52,7 +52,7 @@ def scene():
 
     def observe():
         renders = [world.render(c, light) for c in sims]
-        return Observation(cams, np.stack([r.rgb for r in renders]),
+        return ObservedViews(cams, np.stack([r.rgb for r in renders]),
                            np.stack([r.labels for r in renders]),
                            RenderLight(direction=SIM_LIGHT_DIR), background)
 
@@ -107,7 +107,7 @@ def test_tracking_a_push_by_appearance_with_masks_in_the_first_frame_only(models
     world.reset(NAMES, moved, settle_steps=60)
     truth = world.object_poses()
     later = observe()
-    unmasked = Observation(later.cameras, later.rgb, None, later.light, later.background)
+    unmasked = ObservedViews(later.cameras, later.rgb, None, later.light, later.background)
     assert TRACKING_APPEARANCE.loss == "mse" and TRACKING_APPEARANCE.image_size == 32
     tracked = estimate_poses(models, unmasked, TRACKING_APPEARANCE, last, seed=2)
     assert np.all(position_errors(tracked.poses, truth) < 0.02), \
@@ -130,7 +130,7 @@ def test_any_renderer_can_score_the_search():
 
     start = target.copy()
     start[:, :2] += [[0.03, -0.02], [-0.02, 0.03]]
-    result = estimate_poses([Box(), Box()], Observation([], None, None), PoseSearch(0.02, 40, 30),
+    result = estimate_poses([Box(), Box()], ObservedViews([], None, None), PoseSearch(0.02, 40, 30),
                             start, seed=3, scorer=bowl)
     assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
     assert sum(calls) == result.renders and result.history == sorted(result.history,
@@ -153,7 +153,7 @@ def test_per_object_search_moves_one_object_at_a_time():
     start = target.copy()
     start[:, :2] += [[-0.02, 0.02], [0.02, 0.01]]
     search = PoseSearch(0.01, 16, 25, per_object=True)
-    result = estimate_poses([Box(), Box()], Observation([], None, None), search, start, seed=4,
+    result = estimate_poses([Box(), Box()], ObservedViews([], None, None), search, start, seed=4,
                             scorer=bowl)
     assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
     assert {v for v in varied if v} == {(0,), (1,)}
@@ -178,7 +178,7 @@ def test_yaw_sweep_leaves_a_wrong_yaw_a_narrow_search_cannot():
 
     start = target.copy()
     start[0, 3:] = Rotation.from_euler("z", trap).as_quat()
-    obs = Observation([], None, np.zeros((1, 2, 2), np.uint8))
+    obs = ObservedViews([], None, np.zeros((1, 2, 2), np.uint8))
     narrow = PoseSearch(0.01, 16, 8, per_object=True)
     stuck = estimate_poses([Box()], obs, narrow, start, seed=5, scorer=loss)
     swept = estimate_poses([Box()], obs, PoseSearch(0.01, 16, 8, per_object=True, yaw_sweep=24),

@@ -8,7 +8,8 @@ import pytest
 
 from ros_harness import INSTALL, REPO
 
-PYTHON_PACKAGES = ["osf_perception", "osf_planner", "osf_sim_bridge"]
+PYTHON_PACKAGES = ["osf_bringup", "osf_common", "osf_perception", "osf_planner", "osf_sim_bridge",
+                   "osf_viperx"]
 
 
 def console_scripts(package: str) -> list[str]:

@@ -10,7 +10,7 @@ import torch
 
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
-from osf_perception.kiloosf.model import KiloOSF, ModelFileError
+from osf_perception.kiloosf.model import KiloOSF, ModelFileError, model_path
 from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, render_views
 from osf_perception.kiloosf.silhouette import render_silhouettes
 from osf_perception.kiloosf.tiny_mlps import Blocks, GroupedLinear
@@ -19,7 +19,6 @@ from osf_perception.kiloosf.training import (
     TrainPreset,
     fit,
     load_views,
-    model_path,
 )
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec

@@ -5,8 +5,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from osf_bringup.trials import run_trial, sample_task
 from osf_planner.mppi import MPPI, MPPIConfig, correlated_noise, samples_for
-from osf_planner.planner import PlanningError, PushPlanner, goal_cost
 from osf_planner.propnet.dataset import Windows
 from osf_planner.propnet.graph import edges, node_features, pusher_box
 from osf_planner.propnet.model import DynamicsConfig, DynamicsFileError, PropNetDynamics
@@ -19,7 +19,7 @@ from osf_planner.propnet.rotations import (
     yaw_of,
 )
 from osf_planner.propnet.training import PRESETS, evaluate, reaching
-from osf_planner.task import run_episode, sample_task
+from osf_planner.push_planner import PlanningError, PushPlanner, goal_cost
 from osf_sim_bridge.world import World
 
 BOX = (torch.tensor([-0.05, -0.03, -0.04]), torch.tensor([0.05, 0.03, 0.04]))  # 10 x 6 x 8 cm
@@ -194,7 +194,7 @@ def test_goal_cost_prefers_reaching_the_goal():
     near = goal.expand(1, 3, 1, 7).clone()
     far = near.clone()
     far[..., 0] += 0.1
-    from osf_planner.planner import CostConfig
+    from osf_planner.push_planner import CostConfig
     costs = goal_cost(torch.cat([near, far]), goal, CostConfig())
     assert costs[0] == 0 and costs[1] == pytest.approx(0.2)
 
@@ -204,7 +204,8 @@ def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(quick_dyn
     assert report["rollout_pos_err_mm"] < report["no_motion_pos_err_mm"], report
     # The saved file is the best epoch: evaluating it again gives its validation figures.
     from osf_planner.propnet.dataset import load_trajectories, split
-    from osf_planner.propnet.training import data_dir, model_path
+    from osf_planner.propnet.model import model_path
+    from osf_planner.propnet.training import data_dir
     _, val = split(load_trajectories(data_dir(cache, PRESETS["quick"], 0)), 0.1, 0)
     again = evaluate(PropNetDynamics.load(model_path(cache, "quick")), val.windows(3))
     assert again["rollout_pos_err_mm"] == pytest.approx(report["rollout_pos_err_mm"], rel=1e-4)
@@ -215,7 +216,7 @@ def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
     with World() as world:
         goal = sample_task(world, seed=4)
         planner = PushPlanner(model, MPPIConfig(horizon=8, samples=64, iterations=2), seed=0)
-        result = run_episode(world, planner, goal, actions=3)
+        result = run_trial(world, planner, goal, actions=3)
     assert result.errors.shape == (4, 3) and result.actions.shape == (3, 2)
     assert np.all(np.abs(result.actions) <= 0.3 + 1e-9) and np.all(np.isfinite(result.actions))
     lo, hi = np.zeros((3, 3)), np.ones((3, 3))

@@ -6,7 +6,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from osf_sim_bridge.pusher_driver import (
+from osf_sim_bridge.arm_in_loop import SimulatedArm, run_in_loop
+from osf_viperx.pusher_driver import (
     ASLEEP,
     READY,
     STOPPED,
@@ -15,8 +16,7 @@ from osf_sim_bridge.pusher_driver import (
     DriverError,
     PusherDriver,
 )
-from osf_sim_bridge.sim_arm import SimulatedArm, run_in_loop
-from osf_sim_bridge.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics, load_mount
+from osf_viperx.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics, load_mount
 
 from ros_harness import REPO
 

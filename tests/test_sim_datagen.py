@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from osf_common.shards import DatasetError, read_dataset, shard_path
 from osf_interfaces.arrays import pose_to_matrix
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.datagen import (
@@ -13,7 +14,6 @@ from osf_sim_bridge.datagen import (
     object_views_main,
     push_data_main,
 )
-from osf_sim_bridge.shards import DatasetError, read_dataset, shard_path
 from osf_sim_bridge.world import WorldConfig
 
 NAMES = ("003_cracker_box", "004_sugar_box", "006_mustard_bottle", "010_potted_meat_can")

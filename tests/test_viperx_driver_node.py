@@ -12,7 +12,7 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE
+from osf_viperx.vx300s import JOINT_NAMES, SLEEP_POSE
 
 from ros_harness import REPO, NodeProcess, call_service, executable, python_script, spin_until
 
@@ -65,7 +65,7 @@ def arm_rig(ros_context, request):
     context, domain_id = ros_context
     node = rclpy.create_node("driver_test", context=context)
     params = getattr(request, "param", [])
-    driver = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args",
+    driver = [executable("osf_viperx", "viperx_driver"), "--ros-args",
               *[a for p in params for a in ("-p", p)]]
     with NodeProcess(python_script(FAKE_CONTROLLER), domain_id), \
             NodeProcess(driver, domain_id) as proc:
@@ -153,12 +153,12 @@ def test_bad_input_is_refused_the_node_lives_and_stop_latches(arm_rig):
 def test_yaml_parameters_reach_the_node_and_a_missing_mount_file_stops_it(ros_context,
                                                                          tmp_path):
     _, domain_id = ros_context
-    shipped = REPO / "src" / "osf_sim_bridge" / "config" / "viperx_driver.yaml"
+    shipped = REPO / "src" / "osf_viperx" / "config" / "viperx_driver.yaml"
     doc = yaml.safe_load(shipped.read_text())
     doc["/viperx_driver"]["ros__parameters"]["mount_file"] = "/nonexistent/mount.yaml"
     custom = tmp_path / "driver.yaml"
     custom.write_text(yaml.safe_dump(doc))
-    command = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args", "--params-file",
+    command = [executable("osf_viperx", "viperx_driver"), "--ros-args", "--params-file",
                str(custom)]
     with NodeProcess(command, domain_id) as proc:
         proc.proc.wait(30)
@@ -178,7 +178,7 @@ def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
               "-p", "pusher:=vx300s", "-p", "mode:=continuous", "-p", "render_width:=32",
               "-p", "render_height:=24", "-p", "settle_steps:=60", "-p", "control_rate:=100.0",
               "-p", "publish_rate:=10.0", "-p", "objects:=['007_tuna_fish_can']"]
-    driver = [executable("osf_sim_bridge", "viperx_driver"), "--ros-args",
+    driver = [executable("osf_viperx", "viperx_driver"), "--ros-args",
               "-p", "sleep_on_shutdown:=false"]
     truth = []
     node.create_subscription(SceneState, "/sim/ground_truth", truth.append, 10)

@@ -5,9 +5,9 @@ import pytest
 import yaml
 
 from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mount
-from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryError, TrajectoryFollower
-from osf_sim_bridge.sim_arm import SimulatedArm
-from osf_sim_bridge.vx300s import (
+from osf_sim_bridge.arm_in_loop import SimulatedArm
+from osf_viperx.joint_trajectory import JointPath, TrajectoryError, TrajectoryFollower
+from osf_viperx.vx300s import (
     HOME,
     JOINT_NAMES,
     LOWER,

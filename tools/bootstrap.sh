@@ -17,8 +17,14 @@ stamp_set() { mkdir -p "$STAMPS"; printf '%s' "$2" > "$STAMPS/$1"; }
 
 # --- 1. Python 3.11 -----------------------------------------------------------------------------
 find_python() {
-  local cand
-  for cand in "${PYTHON:-}" python3.11 /root/.pyenv/versions/3.11*/bin/python3.11 \
+  local cand pyenv_py=""
+  # pyenv's 3.11, wherever its root is, also when no shim is on PATH
+  if command -v pyenv >/dev/null 2>&1; then
+    pyenv_py=$(PYENV_VERSION=$(pyenv versions --bare 2>/dev/null | grep -E '^3\.11' | tail -n 1) \
+      pyenv which python3.11 2>/dev/null || true)
+  fi
+  for cand in "${PYTHON:-}" python3.11 "$pyenv_py" \
+      "${PYENV_ROOT:-${HOME:-/nonexistent}/.pyenv}"/versions/3.11*/bin/python3.11 \
       /usr/local/bin/python3.11 /usr/bin/python3.11; do
     [ -n "$cand" ] || continue
     if command -v "$cand" >/dev/null 2>&1 \
@@ -81,6 +87,7 @@ SRC_HASH=$( { find src calib colcon.meta -type f ! -path '*/__pycache__/*' ! -na
   | sort -z | xargs -0 sha256sum; echo "$REQ_HASH"; } | sha256sum | cut -d' ' -f1)
 if ! stamp_ok colcon "$SRC_HASH" || [ ! -f install/setup.sh ]; then
   say "building the colcon workspace (src/ -> install/)"
+  mkdir -p log
   # shellcheck disable=SC1091
   source "$VENV/bin/activate"
   export CMAKE_PREFIX_PATH="$VENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"

@@ -20,6 +20,8 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>osf_common</exec_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -9,6 +9,8 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>osf_interfaces</exec_depend>
+  <exec_depend>osf_common</exec_depend>
+  <!-- Training data only (train_kiloosf generates its views in the simulator); no node imports it. -->
   <exec_depend>osf_sim_bridge</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -23,7 +23,6 @@ setup(
         "console_scripts": [
             "train_dynamics = osf_planner.propnet.training:main",
             "planner = osf_planner.nodes.planner:main",
-            "push_demo = osf_planner.demo:main",
         ],
     },
 )

@@ -3,16 +3,17 @@
 <package format="3">
   <name>osf_sim_bridge</name>
   <version>0.1.0</version>
-  <description>PyBullet world (table, object catalogue, pusher, cameras, light), training-data generation, and the ViperX 300 driver.</description>
+  <description>PyBullet world (table, object catalogue, pusher or simulated ViperX 300, cameras, light), training-data generation, and the pybullet_bridge node.</description>
   <maintainer email="dev@osf-push.org">osf-push developers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>osf_common</exec_depend>
   <exec_depend>osf_interfaces</exec_depend>
+  <exec_depend>osf_viperx</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

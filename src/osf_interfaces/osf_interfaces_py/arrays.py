@@ -137,3 +137,22 @@ class SceneArrays:
             raise ConversionError(f"bbox_min exceeds bbox_max for {self.names[bad[0]]!r}")
         if np.any((self.confidence < 0) | (self.confidence > 1)):
             raise ConversionError(f"confidence must lie in [0, 1], got {self.confidence}")
+
+
+@dataclass
+class LightArrays:
+    """A light estimate: position and look-at point in the table frame (for the simulated
+    model, ``position`` is the direction toward the light), intensity gain, fit loss."""
+
+    position: np.ndarray     # (3,)
+    look_at: np.ndarray      # (3,)
+    intensity: float = 1.0
+    loss: float = 0.0
+
+    def __post_init__(self):
+        self.position = np.asarray(self.position, dtype=np.float64).reshape(3)
+        self.look_at = np.asarray(self.look_at, dtype=np.float64).reshape(3)
+        self.intensity, self.loss = float(self.intensity), float(self.loss)
+        values = [*self.position, *self.look_at, self.intensity, self.loss]
+        if not np.all(np.isfinite(values)):
+            raise ConversionError(f"light estimate holds NaN or infinite values: {values}")

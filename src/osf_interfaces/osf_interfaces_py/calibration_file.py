@@ -10,14 +10,20 @@ never destroys the previous file.
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from osf_interfaces.arrays import CameraArrays, ConversionError, Intrinsics, checked_pose
+from osf_common.atomic import atomic_write_text
+from osf_interfaces.arrays import (
+    TABLE_FRAME,
+    CameraArrays,
+    ConversionError,
+    Intrinsics,
+    checked_pose,
+)
 
 FORMAT_VERSION = 1
 
@@ -153,7 +159,7 @@ def calibration_to_dict(cameras: list[CameraArrays]) -> dict:
             },
             "reprojection_error_px": float(cam.reprojection_error_px),
         })
-    return {"format_version": FORMAT_VERSION, "frame_id": "table", "cameras": entries}
+    return {"format_version": FORMAT_VERSION, "frame_id": TABLE_FRAME, "cameras": entries}
 
 
 def save_calibration(path: str | os.PathLike, cameras: list[CameraArrays],
@@ -162,14 +168,4 @@ def save_calibration(path: str | os.PathLike, cameras: list[CameraArrays],
     path = Path(path)
     text = yaml.safe_dump(calibration_to_dict(cameras), sort_keys=False, default_flow_style=None)
     header = "".join(f"# {line}\n" for line in comment.splitlines())
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(header + text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_text(path, header + text)

@@ -14,7 +14,7 @@ import array
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import Point, Pose, Vector3
+from geometry_msgs.msg import Point, PointStamped, Pose, TwistStamped, Vector3
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -24,13 +24,14 @@ from osf_interfaces.arrays import (  # noqa: F401  (re-exported for nodes)
     CameraArrays,
     ConversionError,
     Intrinsics,
+    LightArrays,
     SceneArrays,
     ViewArrays,
     checked_pose,
     matrix_to_pose,
     pose_to_matrix,
 )
-from osf_interfaces.msg import CalibratedCamera, ObjectState, SceneState, View
+from osf_interfaces.msg import CalibratedCamera, LightEstimate, ObjectState, SceneState, View
 
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1}
 
@@ -293,3 +294,75 @@ def arrays_to_scene(scene: SceneArrays, stamp: Time | None = None) -> SceneState
                                             scene.bbox_max, scene.confidence, strict=True)]
     msg.pusher_position = _point(scene.pusher_position)
     return msg
+
+
+# --- the pusher ---------------------------------------------------------------------------------
+
+
+def _check_frame(header: Header, what: str) -> None:
+    if header.frame_id not in ("", TABLE_FRAME):
+        raise ConversionError(f"{what} must be in the {TABLE_FRAME!r} frame (or leave frame_id "
+                              f"empty), this one is in {header.frame_id!r}")
+
+
+def twist_to_planar_velocity(msg: TwistStamped) -> tuple[np.ndarray, bool]:
+    """A pusher command as (vx, vy) in m/s, table frame, and whether it also held non-zero
+    linear.z or angular parts (a planar pusher ignores them; the caller may warn)."""
+    _check_frame(msg.header, "a pusher command")
+    t = msg.twist
+    v = np.array([t.linear.x, t.linear.y], dtype=np.float64)
+    rest = np.array([t.linear.z, t.angular.x, t.angular.y, t.angular.z], dtype=np.float64)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(rest))):
+        raise ConversionError(f"pusher command holds NaN or inf: linear "
+                              f"{[t.linear.x, t.linear.y, t.linear.z]}, angular "
+                              f"{[t.angular.x, t.angular.y, t.angular.z]}")
+    return v, bool(np.any(np.abs(rest) > 1e-9))
+
+
+def planar_velocity_to_twist(v, stamp: Time | None = None) -> TwistStamped:
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    if v.shape != (2,) or not np.all(np.isfinite(v)):
+        raise ConversionError(f"a pusher velocity is a finite (vx, vy), got {v.tolist()}")
+    msg = TwistStamped()
+    msg.header.frame_id = TABLE_FRAME
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.twist.linear.x, msg.twist.linear.y = float(v[0]), float(v[1])
+    return msg
+
+
+def pusher_state_to_array(msg: PointStamped) -> np.ndarray:
+    """The pusher tip (x, y, z) in metres, table frame."""
+    _check_frame(msg.header, "the pusher state")
+    p = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=np.float64)
+    if not np.all(np.isfinite(p)):
+        raise ConversionError(f"pusher state holds NaN or inf: {p.tolist()}")
+    return p
+
+
+def array_to_pusher_state(position, stamp: Time | None = None) -> PointStamped:
+    msg = PointStamped()
+    msg.header.frame_id = TABLE_FRAME
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.point = _point(position)
+    return msg
+
+
+# --- the light ----------------------------------------------------------------------------------
+
+
+def arrays_to_light(light: LightArrays, stamp: Time | None = None) -> LightEstimate:
+    msg = LightEstimate()
+    msg.header.frame_id = TABLE_FRAME
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.position, msg.look_at = _point(light.position), _point(light.look_at)
+    msg.intensity, msg.loss = float(light.intensity), float(light.loss)
+    return msg
+
+
+def light_to_arrays(msg: LightEstimate) -> LightArrays:
+    _check_frame(msg.header, "a light estimate")
+    return LightArrays([msg.position.x, msg.position.y, msg.position.z],
+                       [msg.look_at.x, msg.look_at.y, msg.look_at.z], msg.intensity, msg.loss)

@@ -10,13 +10,11 @@ Noise: N(0, sigma^2) per action dimension with sigma^2 = 0.04, correlated betwee
 steps with coefficient beta (the correlated sampler of Nagabandi et al.): an AR(1) process
 n_t = beta * n_{t-1} + sqrt(1 - beta^2) * e_t, which keeps the variance at sigma^2 and makes
 corr(n_t, n_{t-1}) = beta exactly. Costs are normalised over the samples before the
-exponential, so gamma means the same whatever the cost's units: ours (the appendix gives gamma,
-not the cost's scale) maps the best sample to 0 and the median one to 1. Mapping the worst one to
-1 instead (``cost_scale="range"``) let a few disastrous samples flatten the weights; on held-out
-closed-loop trials (seeds 100-111, not the benchmark's) the pusher then moved at half the speed
-and the final error was 0.085 m against 0.043 m (1000-trajectory dynamics). The appendix does
-one update per replan; two (``iterations``, ours) took those trials from 0.042 m to 0.031 m
-(3000-trajectory dynamics) for twice the time (~0.45 s more).
+exponential, so gamma means the same whatever the cost's units (the appendix gives gamma, not the
+cost's scale): ours maps the best sample to 0 and the median one to 1, since mapping the worst
+to 1 (``cost_scale="range"``) lets a few disastrous samples flatten the weights. The appendix
+makes one update per replan; ``iterations`` (ours) makes more, each from the last's mean. The
+measured effect of both is in benchmarks/README.md.
 """
 
 from __future__ import annotations

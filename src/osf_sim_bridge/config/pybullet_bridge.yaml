@@ -16,7 +16,7 @@
     light_direction: [0.3, -0.4, 0.85]
     shadow: true
     pusher: cylinder          # or vx300s: the simulated ViperX 300 (continuous mode, with viperx_driver)
-    mount_file: ""            # "" = share/osf_sim_bridge/calib/vx300s_mount.yaml
+    mount_file: ""            # "" = share/osf_viperx/calib/vx300s_mount.yaml
     robot_name: vx300s
     tool_offset: [0.10, 0.0, 0.0]
     arm_ready_xy: [0.0, 0.15]

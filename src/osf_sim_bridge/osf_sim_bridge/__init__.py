@@ -1,1 +1,1 @@
-"""PyBullet world, training-data generation, and the ViperX 300 driver."""
+"""PyBullet world, training-data generation, and the pybullet_bridge node."""

@@ -82,11 +82,6 @@ class ObjectSpec:
     def bbox_max(self) -> np.ndarray:
         return np.asarray(self.dimensions) / 2
 
-    def parts_bbox(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounding box of the collision parts, which the proxy is built to match."""
-        pts = np.concatenate([p.corners() for p in self.parts if p.collision])
-        return pts.min(axis=0), pts.max(axis=0)
-
 
 # --- proxy builders ----------------------------------------------------------------------------
 

@@ -1,7 +1,7 @@
 """Training data from the simulator: push trajectories (dynamics) and object views (KiloOSF).
 
 Both follow the appendix exactly where it speaks and write resumable shard folders
-(``osf_sim_bridge.shards``). Shard and item seeds derive from the run's seed and the item's index,
+(``osf_common.shards``). Shard and item seeds derive from the run's seed and the item's index,
 so any shard can be remade alone and comes out bit for bit the same.
 
 Push trajectories (kind ``push_trajectories``), per shard of K trajectories of T actions over N
@@ -37,18 +37,18 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from osf_interfaces.arrays import Intrinsics
-from osf_sim_bridge.camera import Light, SimCamera, look_at_pose
-from osf_sim_bridge.catalogue import OBJECT_NAMES, object_spec
-from osf_sim_bridge.scenes import SceneConfig, random_pushes, sample_scene
-from osf_sim_bridge.shards import (
+from osf_common.cache import default_cache_dir
+from osf_common.shards import (
     DatasetError,
-    default_cache_dir,
     open_dataset,
     shard_is_complete,
     shard_path,
     write_shard,
 )
+from osf_interfaces.arrays import Intrinsics
+from osf_sim_bridge.camera import Light, SimCamera, look_at_pose
+from osf_sim_bridge.catalogue import OBJECT_NAMES, object_spec
+from osf_sim_bridge.scenes import SceneConfig, random_pushes, sample_scene
 from osf_sim_bridge.world import World, WorldConfig
 
 # Bumped whenever the same settings would render different pixels, so stale shards are refused.

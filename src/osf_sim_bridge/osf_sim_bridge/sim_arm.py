@@ -2,7 +2,7 @@
 
 Simple link shapes (capsules along the links), no meshes: enough to push objects and to
 check the driver's kinematics against an independent forward model (PyBullet's own). The joints
-are position-controlled motors with PyBullet's joint limits set; ``SimulatedArm`` adds a
+are position-controlled motors with PyBullet's joint limits set; ``arm_in_loop.SimulatedArm`` adds a
 joint_trajectory_controller in front of them and runs the whole arm in simulated time, so the
 driver can be exercised in the loop without ROS or hardware.
 """
@@ -13,8 +13,7 @@ import numpy as np
 import pybullet as pb
 from scipy.spatial.transform import Rotation
 
-from osf_sim_bridge.joint_trajectory import JointPath
-from osf_sim_bridge.vx300s import (
+from osf_viperx.vx300s import (
     HOME,
     JOINT_POINTS,
     LOWER,
@@ -129,88 +128,3 @@ class SimArm:
         """The arm stands on the table: its links never collide with the table top."""
         for link in range(-1, TIP_LINK + 1):
             pb.setCollisionFilterPair(self.body, body, link, -1, 0, physicsClientId=self.client)
-
-
-class SimulatedArm:
-    """The arm alone (no table, no objects) in its own world, behind its controller, in
-    simulated time: ``send`` a path, ``step`` the clock, read joint states and the tip."""
-
-    def __init__(self, table_from_base: np.ndarray, tool: PusherTool | None = None,
-                 q0=SLEEP_POSE, time_step: float = 1.0 / 240.0):
-        from osf_sim_bridge.world import ArmMount, World, WorldConfig
-
-        mount = ArmMount(np.asarray(table_from_base, dtype=float), tool or PusherTool(),
-                         tuple(np.asarray(q0, dtype=float)))
-        self.world = World(WorldConfig(time_step=time_step, settle_steps=0), with_table=False,
-                           arm=mount)
-        self.world.reset([], np.zeros((0, 7)))
-        self._attach()
-
-    @classmethod
-    def in_world(cls, world) -> SimulatedArm:
-        """The arm of a world that has one (and has been reset), with its table and objects."""
-        if world.arm is None:
-            raise ValueError("the world has no arm, or has not been reset")
-        out = cls.__new__(cls)
-        out.world = world
-        out._attach()
-        return out
-
-    def _attach(self) -> None:
-        self.arm = self.world.arm
-        self.controller = self.world.arm_controller
-        self.time_step = self.world.config.time_step
-
-    @property
-    def time(self) -> float:
-        return self.world.time
-
-    def close(self) -> None:
-        self.world.close()
-
-    def __enter__(self) -> SimulatedArm:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def send(self, path: JointPath, lead: float = 0.02) -> None:
-        """What the driver publishes, as the controller receives it now."""
-        self.world.send_arm_path(path, lead)
-
-    def step(self) -> None:
-        self.world.physics_step(np.zeros(2))
-
-    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.arm.joint_state()
-
-    def tip(self) -> np.ndarray:
-        return self.arm.tip()
-
-
-def run_in_loop(sim: SimulatedArm, driver, seconds: float, state_rate: float = 100.0,
-                control_rate: float = 50.0, latency: float = 0.0) -> np.ndarray:
-    """Run ``driver`` (a PusherDriver) against ``sim`` for ``seconds`` of simulated time, the
-    way the nodes run: joint states at ``state_rate``, the driver's tick at ``control_rate``,
-    every path sent arriving ``latency`` seconds later. Returns (steps, 4) rows of time and
-    the simulated tip (PyBullet's kinematics, not the driver's)."""
-    steps = int(round(seconds / sim.time_step))
-    state_every = max(1, int(round(1.0 / (state_rate * sim.time_step))))
-    tick_every = max(1, int(round(1.0 / (control_rate * sim.time_step))))
-    in_flight: list[tuple[float, JointPath]] = []
-    rows = np.zeros((steps, 4))
-
-    def send(path):
-        if path is not None:
-            in_flight.append((sim.time + latency, path))
-
-    for i in range(steps):
-        if i % state_every == 0:
-            send(driver.joint_state(sim.joint_state()[0], sim.time))
-        if i % tick_every == 0:
-            send(driver.tick(sim.time))
-        while in_flight and in_flight[0][0] <= sim.time + 1e-12:
-            sim.send(in_flight.pop(0)[1])
-        sim.step()
-        rows[i, 0], rows[i, 1:] = sim.time, sim.tip()
-    return rows

@@ -24,9 +24,9 @@ import pybullet as pb
 
 from osf_sim_bridge.camera import Light, Render, SimCamera
 from osf_sim_bridge.catalogue import ObjectSpec, obj_vertex_bounds, object_spec
-from osf_sim_bridge.joint_trajectory import JointPath, TrajectoryFollower
 from osf_sim_bridge.sim_arm import SimArm
-from osf_sim_bridge.vx300s import JOINT_NAMES, SLEEP_POSE, PusherTool
+from osf_viperx.joint_trajectory import JointPath, TrajectoryFollower
+from osf_viperx.vx300s import JOINT_NAMES, SLEEP_POSE, PusherTool
 
 
 @dataclass(frozen=True)

@@ -101,6 +101,55 @@ def board_rms_px(target: CharucoTarget, image: np.ndarray, intrinsics: Intrinsic
                                *extrinsics_from_camera_pose(table_from_camera))
 
 
+def _check_sizes(rig, images, files) -> None:
+    for name, intr in rig:
+        shape = images[files[name]].shape[:2]
+        if intr is not None and shape != (intr.height, intr.width):
+            raise CalibrationError(f"camera {name}: image {files[name]} is {shape[1]}x"
+                                   f"{shape[0]}, its intrinsics are for "
+                                   f"{intr.width}x{intr.height}")
+
+
+def _sfm(folder: Path, intrinsics: dict, s: CalibrationSettings, report: dict):
+    """COLMAP's reconstruction, and every camera's intrinsics (COLMAP's where none given)."""
+    known = [i for i in intrinsics.values() if i is not None]
+    shared = known[0] if known and all(np.allclose(i.k, known[0].k) and
+                                       np.allclose(i.d, 0) for i in known) else None
+    try:
+        recon = reconstruct(folder, shared, s.min_registered, s.threads, s.seed)
+    except SfMError as err:
+        raise CalibrationError(str(err)) from None
+    report["sfm"] = {"registered": len(recon.world_from_camera), "images": recon.images,
+                     "points": recon.points, "reprojection_px": recon.reprojection_px}
+    return recon, {n: i if i is not None else recon.intrinsics for n, i in intrinsics.items()}
+
+
+def _board_poses(rig, images, files, intrinsics, s: CalibrationSettings):
+    """PnP on the board in each camera: (solved results, failure reasons) by camera."""
+    solved, failures = {}, {}
+    for name, _ in rig:
+        try:
+            det = s.target.detect(images[files[name]], f"camera {name} ({files[name]})")
+            solved[name] = solve_pnp(det.table_points, det.image_points, intrinsics[name],
+                                     s.min_pnp_inliers, s.max_pnp_rms_px, where=f"camera {name}")
+        except (TargetError, PnPError) as err:
+            failures[name] = str(err)
+    return solved, failures
+
+
+def _aligned_sfm_poses(rig, files, recon, solved, failures, report) -> dict:
+    """COLMAP's cameras moved onto the table by the similarity that fits the PnP poses."""
+    both = [n for n in solved if files[n] in recon.world_from_camera]
+    try:
+        sim = fit_similarity([recon.world_from_camera[files[n]] for n in both],
+                             [solved[n].table_from_camera for n in both])
+    except AlignmentError as err:
+        raise CalibrationError(f"{err} ({'; '.join(failures.values())})") from None
+    report["sfm"]["scale"] = sim.scale
+    return {name: sim.apply_pose(recon.world_from_camera[files[name]])
+            for name, _ in rig if files[name] in recon.world_from_camera}
+
+
 def calibrate(folder: str | Path, rig: list[tuple[str, Intrinsics | None]],
               settings: CalibrationSettings | None = None) -> CalibrationResult:
     """Calibrate the rig cameras ``rig`` [(name, intrinsics or None)] from ``folder``. A
@@ -110,48 +159,20 @@ def calibrate(folder: str | Path, rig: list[tuple[str, Intrinsics | None]],
     t0 = time.perf_counter()
     images = read_images(folder)
     files = {name: _rig_image(images, name, folder) for name, _ in rig}
+    _check_sizes(rig, images, files)
     intrinsics = dict(rig)
-    for name, intr in rig:
-        shape = images[files[name]].shape[:2]
-        if intr is not None and shape != (intr.height, intr.width):
-            raise CalibrationError(f"camera {name}: image {files[name]} is {shape[1]}x"
-                                   f"{shape[0]}, its intrinsics are for "
-                                   f"{intr.width}x{intr.height}")
     report: dict = {"route": s.route, "cameras": {}}
     recon = None
     if s.route == "sfm":
-        known = [i for i in intrinsics.values() if i is not None]
-        shared = known[0] if known and all(np.allclose(i.k, known[0].k) and
-                                           np.allclose(i.d, 0) for i in known) else None
-        try:
-            recon = reconstruct(folder, shared, s.min_registered, s.threads, s.seed)
-        except SfMError as err:
-            raise CalibrationError(str(err)) from None
-        report["sfm"] = {"registered": len(recon.world_from_camera), "images": recon.images,
-                         "points": recon.points, "reprojection_px": recon.reprojection_px}
-        intrinsics = {n: i if i is not None else recon.intrinsics for n, i in intrinsics.items()}
+        recon, intrinsics = _sfm(folder, intrinsics, s, report)
     elif any(i is None for i in intrinsics.values()):
         missing = [n for n, i in intrinsics.items() if i is None]
         raise CalibrationError(f"the pnp route needs intrinsics for {', '.join(missing)}")
-    solved, failures = {}, {}
-    for name, _ in rig:
-        try:
-            det = s.target.detect(images[files[name]], f"camera {name} ({files[name]})")
-            solved[name] = solve_pnp(det.table_points, det.image_points, intrinsics[name],
-                                     s.min_pnp_inliers, s.max_pnp_rms_px, where=f"camera {name}")
-        except (TargetError, PnPError) as err:
-            failures[name] = str(err)
-    poses = {name: r.table_from_camera for name, r in solved.items()}
-    if recon is not None:
-        both = [n for n in solved if files[n] in recon.world_from_camera]
-        try:
-            sim = fit_similarity([recon.world_from_camera[files[n]] for n in both],
-                                 [poses[n] for n in both])
-        except AlignmentError as err:
-            raise CalibrationError(f"{err} ({'; '.join(failures.values())})") from None
-        report["sfm"]["scale"] = sim.scale
-        poses = {name: sim.apply_pose(recon.world_from_camera[files[name]])
-                 for name, _ in rig if files[name] in recon.world_from_camera}
+    solved, failures = _board_poses(rig, images, files, intrinsics, s)
+    if recon is None:
+        poses = {name: r.table_from_camera for name, r in solved.items()}
+    else:
+        poses = _aligned_sfm_poses(rig, files, recon, solved, failures, report)
     missing = [name for name, _ in rig if name not in poses]
     if missing:
         reasons = [failures.get(n, f"camera {n}: not registered by COLMAP") for n in missing]

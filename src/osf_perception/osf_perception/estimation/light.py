@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from cmaes import CMA
 
-from osf_perception.estimation.pose import Observation, appearance_loss
+from osf_perception.estimation.pose import ObservedViews, appearance_loss
 from osf_perception.kiloosf.renderer import RenderLight, RenderSettings
 
 MODELS = ("sim", "real")
@@ -46,7 +46,7 @@ REAL_LIGHT = LightSearch("real", sigma=7.5, population=15, iterations=50)  # app
 
 
 @dataclass
-class LightEstimate:
+class LightFit:
     light: RenderLight
     loss: float
     seconds: float
@@ -66,8 +66,8 @@ def params_to_light(x: np.ndarray, model: str) -> RenderLight:
                        look_at=tuple(float(v) for v in look_at), intensity=intensity)
 
 
-def estimate_light(models, poses: np.ndarray, obs: Observation, search: LightSearch,
-                   seed: int = 0, settings: RenderSettings | None = None) -> LightEstimate:
+def estimate_light(models, poses: np.ndarray, obs: ObservedViews, search: LightSearch,
+                   seed: int = 0, settings: RenderSettings | None = None) -> LightFit:
     """CMA-ES over the light with the objects held at ``poses`` (N, 7)."""
     if obs.rgb is None:
         raise ValueError("light estimation needs observed images")
@@ -82,7 +82,7 @@ def estimate_light(models, poses: np.ndarray, obs: Observation, search: LightSea
         xs = [opt.ask() for _ in range(opt.population_size)]
         losses = []
         for x in xs:
-            trial = Observation(obs.cameras, obs.rgb, obs.labels,
+            trial = ObservedViews(obs.cameras, obs.rgb, obs.labels,
                                 params_to_light(x, search.model))
             loss = appearance_loss(models, poses, trial, settings or RenderSettings())
             losses.append(float(loss[0]))
@@ -91,5 +91,5 @@ def estimate_light(models, poses: np.ndarray, obs: Observation, search: LightSea
         if losses[i] < best_loss:
             best_x, best_loss = xs[i], losses[i]
         history.append(best_loss)
-    return LightEstimate(params_to_light(best_x, search.model), best_loss,
+    return LightFit(params_to_light(best_x, search.model), best_loss,
                          time.perf_counter() - t0, history)

@@ -75,7 +75,7 @@ REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", p
 
 
 @dataclass
-class Observation:
+class ObservedViews:
     """What the optimiser compares renders with, one entry per camera (same image size)."""
 
     cameras: list[CameraArrays]
@@ -85,7 +85,7 @@ class Observation:
     background: np.ndarray | None = None  # (V, H, W, 3) uint8 empty-table captures: renders
                                           # are composited over them and compared everywhere
 
-    def resized(self, longer_side: int) -> Observation:
+    def resized(self, longer_side: int) -> ObservedViews:
         """The same observation at another resolution, intrinsics scaled to match."""
         h, w = (self.rgb if self.rgb is not None else self.labels).shape[1:3]
         scale = longer_side / max(w, h)
@@ -152,7 +152,7 @@ def bounds(models) -> np.ndarray:
 
 
 # A renderer for the search: loss of each candidate scene (P, N, 7) against an observation.
-Scorer = Callable[[np.ndarray, "Observation", str], np.ndarray]
+Scorer = Callable[[np.ndarray, "ObservedViews", str], np.ndarray]
 
 
 def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
@@ -169,7 +169,7 @@ def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor
     return (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union)).sum(1)
 
 
-def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: Observation) -> torch.Tensor:
+def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: ObservedViews) -> torch.Tensor:
     """Appearance MSE per candidate of renders rgb (P, V, H, W, 3) in [0, 1] with their labels.
 
     With an empty-table background the renders are whole images and every pixel counts; without
@@ -184,7 +184,7 @@ def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: Observation) -> to
     return (err * both).flatten(1).sum(1) / both.flatten(1).sum(1).clamp(min=1)
 
 
-def appearance_loss(models, poses, obs: Observation, settings: RenderSettings) -> torch.Tensor:
+def appearance_loss(models, poses, obs: ObservedViews, settings: RenderSettings) -> torch.Tensor:
     """Appearance MSE per candidate of KiloOSF renders (over the background when there is one)."""
     out = render_views(models, poses, obs.cameras, obs.light, settings)
     rgb = out.rgb
@@ -204,7 +204,7 @@ def combine_losses(loss: str, iou: Callable[[], torch.Tensor],
     return total.numpy().astype(np.float64)
 
 
-def score(models, poses: np.ndarray, obs: Observation, loss: str,
+def score(models, poses: np.ndarray, obs: ObservedViews, loss: str,
           settings: RenderSettings | None = None) -> np.ndarray:
     """Loss of each candidate scene (P, N, 7) against ``obs``, rendered by the KiloOSF models."""
     def iou():
@@ -228,7 +228,7 @@ def kiloosf_scorer(models, settings: RenderSettings | None = None) -> Scorer:
     return lambda poses, obs, loss: score(models, poses, obs, loss, settings)
 
 
-def triangulate_masks(obs: Observation, n: int, models=None,
+def triangulate_masks(obs: ObservedViews, n: int, models=None,
                       scorer: Scorer | None = None) -> np.ndarray:
     """(N, 7) upright poses at the points nearest to every view's ray through each object's mask
     centroid: where the initial search starts (the appendix leaves its mean open). Objects seen
@@ -264,7 +264,7 @@ def triangulate_masks(obs: Observation, n: int, models=None,
     return poses
 
 
-def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation, steps: int = 12,
+def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: ObservedViews, steps: int = 12,
                about_estimate: bool = False) -> np.ndarray:
     """Per object in turn, the best of ``steps`` yaws by mask IoU over half a turn (a
     silhouette cannot tell a box from itself turned by 180 degrees): upright at yaws from 0,
@@ -285,7 +285,7 @@ def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: Observation, steps: int =
     return poses
 
 
-def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.ndarray | None,
+def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.ndarray | None,
                    seed: int = 0, settings: RenderSettings | None = None,
                    scorer: Scorer | None = None) -> PoseEstimate:
     """Run CMA-ES from ``initial`` (N, 7), or, when None, from upright poses at the triangulated
@@ -328,7 +328,7 @@ def estimate_poses(models, obs: Observation, search: PoseSearch, initial: np.nda
                         time.perf_counter() - t0, renders, history)
 
 
-def _search_block(scorer: Scorer, obs: Observation, search: PoseSearch, x: np.ndarray,
+def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.ndarray,
                   best_loss: float, block: slice, box: np.ndarray, seed: int,
                   history: list[float]) -> tuple[np.ndarray, float, int]:
     """CMA-ES over ``x[block]`` with the rest of ``x`` held; the best full vector and loss."""
@@ -359,7 +359,7 @@ def _search_block(scorer: Scorer, obs: Observation, search: PoseSearch, x: np.nd
     return x, best_loss, renders + 1
 
 
-def refine_estimate(first: PoseEstimate, models, obs: Observation, search: PoseSearch,
+def refine_estimate(first: PoseEstimate, models, obs: ObservedViews, search: PoseSearch,
                     seed: int = 0, settings: RenderSettings | None = None,
                     scorer: Scorer | None = None) -> PoseEstimate:
     """A second search from ``first``'s poses, reported as one estimate (time, renders and

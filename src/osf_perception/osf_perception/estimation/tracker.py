@@ -15,12 +15,12 @@ import cv2
 import numpy as np
 
 from osf_interfaces.arrays import CameraArrays, ViewArrays
-from osf_perception.estimation.light import SIM_LIGHT, LightEstimate, LightSearch, estimate_light
+from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
     REFINE_MASKS,
     TRACKING_MASKS,
-    Observation,
+    ObservedViews,
     PoseEstimate,
     PoseSearch,
     estimate_poses,
@@ -47,15 +47,29 @@ class TrackerSettings:
 class TrackerState:
     poses: np.ndarray | None = None
     light: RenderLight = field(default_factory=RenderLight)
-    light_estimate: LightEstimate | None = None
+    light_fit: LightFit | None = None
     last: PoseEstimate | None = None
     updates: int = 0
 
 
+def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
+    """(V, H, W) labels with value k + 1 for ``names[k]``; None when no view has a mask."""
+    if all(v.mask is None for v in views):
+        return None
+    labels = np.zeros(shape, np.uint8)
+    for i, v in enumerate(views):
+        if v.mask is None:
+            continue
+        for value, name in enumerate(v.labels, start=1):
+            if name in names:
+                labels[i][v.mask == value] = names.index(name) + 1
+    return labels
+
+
 def observation_from_views(views: list[ViewArrays], names: list[str], light: RenderLight,
                            need_masks: bool,
-                           backgrounds: dict[str, np.ndarray] | None = None) -> Observation:
-    """Stack views into an Observation with mask values renumbered to ``names`` order, and the
+                           backgrounds: dict[str, np.ndarray] | None = None) -> ObservedViews:
+    """Stack views into ObservedViews with mask values renumbered to ``names`` order, and the
     cameras' empty-table captures (resized to the views) when every view has one."""
     if not views:
         raise EstimationError("the observation holds no views")
@@ -64,23 +78,15 @@ def observation_from_views(views: list[ViewArrays], names: list[str], light: Ren
         raise EstimationError(f"views differ in size: {sorted(sizes)}")
     cams = [CameraArrays(v.camera_name, v.intrinsics, v.table_from_camera) for v in views]
     rgb = np.stack([v.rgb for v in views])
-    labels = None
-    if any(v.mask is not None for v in views):
-        labels = np.zeros(rgb.shape[:3], np.uint8)
-        for i, v in enumerate(views):
-            if v.mask is None:
-                continue
-            for value, name in enumerate(v.labels, start=1):
-                if name in names:
-                    labels[i][v.mask == value] = names.index(name) + 1
-    elif need_masks:
+    labels = _renumbered_masks(views, names, rgb.shape[:3])
+    if labels is None and need_masks:
         raise EstimationError("the observation carries no masks and the search needs them")
     background = None
     if backgrounds and all(v.camera_name in backgrounds for v in views):
         h, w = rgb.shape[1:3]
         background = np.stack([cv2.resize(backgrounds[v.camera_name], (w, h),
                                           interpolation=cv2.INTER_AREA) for v in views])
-    return Observation(cams, rgb, labels, light, background)
+    return ObservedViews(cams, rgb, labels, light, background)
 
 
 class Tracker:
@@ -96,7 +102,7 @@ class Tracker:
         self.settings = settings or TrackerSettings()
         self.state = TrackerState()
 
-    def _check_masks(self, obs: Observation, search: PoseSearch) -> None:
+    def _check_masks(self, obs: ObservedViews, search: PoseSearch) -> None:
         if search.loss == "mse" or obs.labels is None:
             return
         counts = [(obs.labels == k + 1).sum() for k in range(len(self.names))]
@@ -125,7 +131,7 @@ class Tracker:
             self.estimate_light(views)
         return result
 
-    def estimate_light(self, views: list[ViewArrays]) -> LightEstimate:
+    def estimate_light(self, views: list[ViewArrays]) -> LightFit:
         st = self.state
         if st.poses is None:
             raise EstimationError("the light is estimated at known poses: no poses yet")
@@ -134,7 +140,7 @@ class Tracker:
                                   seed=self.settings.seed)
         if not np.all(np.isfinite(estimate.light.direction)):
             raise EstimationError("the light search returned NaN; keeping the last light")
-        st.light, st.light_estimate = estimate.light, estimate
+        st.light, st.light_fit = estimate.light, estimate
         return estimate
 
     def estimate_goal(self, views: list[ViewArrays]) -> PoseEstimate:
@@ -144,7 +150,7 @@ class Tracker:
         self._check_masks(obs, self.settings.initial)
         return self._initial(obs)
 
-    def _initial(self, obs: Observation) -> PoseEstimate:
+    def _initial(self, obs: ObservedViews) -> PoseEstimate:
         s = self.settings
         result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):

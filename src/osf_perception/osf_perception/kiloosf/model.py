@@ -20,9 +20,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from osf_common.model_files import read_model_file, write_model_file
 from osf_perception.kiloosf.encoding import encoded_size, frequency_encoding
 from osf_perception.kiloosf.tiny_mlps import Blocks, GroupedLinear
-from osf_sim_bridge.model_files import read_model_file, write_model_file
 
 FILE_FORMAT = "osf-push-kiloosf"
 FILE_VERSION = 1
@@ -44,6 +44,18 @@ class KiloOSFConfig:
     @property
     def occupancy_longest_axis(self) -> int:
         return self.cells_longest_axis * self.occupancy_per_cell
+
+
+MODEL_FOLDER = "kiloosf"   # under the cache folder
+
+
+def model_file(name: str, preset: str) -> str:
+    return f"{name}.{preset}.kiloosf.pt"
+
+
+def model_path(cache: Path, name: str, preset: str) -> Path:
+    """Where ``train_kiloosf --object <name> --preset <preset>`` saves the model."""
+    return Path(cache) / MODEL_FOLDER / model_file(name, preset)
 
 
 class ModelFileError(RuntimeError):

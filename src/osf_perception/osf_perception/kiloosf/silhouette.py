@@ -33,6 +33,22 @@ MAX_DEPTH = 100.0      # metres; farther voxels share the last key (int32 keys: 
 
 
 @torch.no_grad()
+def _splat_rings(zbuf: torch.Tensor, wide: list, w: int, h: int) -> None:
+    """Write each wide voxel's key into the square rings of pixels around its own, out to its
+    reach, keeping the nearest key per pixel."""
+    flat_base, u, v, key, reach = (torch.cat(parts) for parts in zip(*wide, strict=True))
+    for ring in range(1, MAX_SPLAT + 1):
+        sel = reach >= ring
+        flat_base, u, v, key, reach = flat_base[sel], u[sel], v[sel], key[sel], reach[sel]
+        for du in range(-ring, ring + 1):
+            for dv in range(-ring, ring + 1):
+                if max(abs(du), abs(dv)) != ring:
+                    continue
+                ui, vi = u + du, v + dv
+                ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+                zbuf.scatter_reduce_(0, (flat_base + vi * w + ui)[ok], key[ok], reduce="amin")
+
+
 def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays],
                        chunk_scenes: int = 64) -> torch.Tensor:
     """Label images (B, V, H, W) uint8, k = models[k - 1], 0 = background, for poses (B, N, 7)."""
@@ -75,19 +91,7 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
                 wide.append((base.expand_as(u)[splat], u[splat], v[splat], key[splat],
                              reach[splat]))
         if wide:
-            flat_base, u, v, key, reach = (torch.cat(parts) for parts in zip(*wide, strict=True))
-            for ring in range(1, MAX_SPLAT + 1):
-                sel = reach >= ring
-                flat_base, u, v, key, reach = (flat_base[sel], u[sel], v[sel], key[sel],
-                                               reach[sel])
-                for du in range(-ring, ring + 1):
-                    for dv in range(-ring, ring + 1):
-                        if max(abs(du), abs(dv)) != ring:
-                            continue
-                        ui, vi = u + du, v + dv
-                        ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-                        zbuf.scatter_reduce_(0, (flat_base + vi * w + ui)[ok], key[ok],
-                                             reduce="amin")
+            _splat_rings(zbuf, wide, w, h)
         labels = torch.where(zbuf == empty, 0, zbuf % (n + 1)).to(torch.uint8)
         out[start:start + b] = labels.reshape(b, v_count, h * w)
     return out.reshape(b_total, v_count, h, w)

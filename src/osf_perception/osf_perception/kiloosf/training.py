@@ -30,8 +30,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from osf_common.atomic import atomic_write
 from osf_interfaces.arrays import CameraArrays, Intrinsics
-from osf_perception.kiloosf.model import KiloOSF, KiloOSFConfig, ModelFileError
+from osf_perception.kiloosf.model import KiloOSF, KiloOSFConfig, ModelFileError, model_path
 from osf_perception.kiloosf.rays import first_hit, pose_rt
 from osf_perception.kiloosf.renderer import (
     RenderLight,
@@ -86,7 +87,7 @@ class Views:
 
 
 def load_views(folder: Path) -> Views:
-    from osf_sim_bridge.shards import read_dataset
+    from osf_common.shards import read_dataset
 
     manifest, shards = read_dataset(folder, "object_views")
     cat = {k: np.concatenate([s[k] for s in shards]) for k in shards[0]}
@@ -263,12 +264,9 @@ def fit(model: KiloOSF, rays: dict, preset: TrainPreset, background: np.ndarray,
 
 
 def _save_checkpoint(path: Path, key, model, optimiser, iteration, history) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"key": key, "occupancy": model.occupancy, "model": model.state_dict(),
-                "optimiser": optimiser.state_dict(), "iteration": iteration,
-                "history": history}, tmp)
-    tmp.replace(path)
+    atomic_write(path, lambda f: torch.save({
+        "key": key, "occupancy": model.occupancy, "model": model.state_dict(),
+        "optimiser": optimiser.state_dict(), "iteration": iteration, "history": history}, f))
 
 
 @torch.no_grad()
@@ -340,12 +338,9 @@ def train_object(name: str, preset: TrainPreset, cache: Path, seed: int = 0,
     return model, report
 
 
-def model_path(cache: Path, name: str, preset: str) -> Path:
-    return Path(cache) / "kiloosf" / f"{name}.{preset}.kiloosf.pt"
-
-
 def main(argv=None) -> int:
-    from osf_sim_bridge.shards import DatasetError, default_cache_dir
+    from osf_common.cache import default_cache_dir
+    from osf_common.shards import DatasetError
 
     p = argparse.ArgumentParser(description="Train the KiloOSF of a catalogue object from "
                                 "simulated views (generated if missing); resumable.")

@@ -10,14 +10,13 @@ the file and the last published calibration stay as they were.
 from __future__ import annotations
 
 import json
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 
+from osf_common.nodes.parameters import declare_settings
+from osf_common.nodes.runner import run_node
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import CameraCalibration
@@ -31,10 +30,45 @@ from osf_perception.calibration.calibrate import (
 )
 
 
+@dataclass(frozen=True)
+class CalibratorSettings:
+    cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
+    intrinsics_file: str = ""
+    output_file: str = "calib/rig.yaml"
+    image_folder: str = ""
+
+
+PARAMETERS = {
+    "cameras": "rig camera names; each needs <name>.png in the image folder",
+    "intrinsics_file": "calibration file whose intrinsics the rig cameras keep; empty = "
+                       "COLMAP's estimate (sfm route)",
+    "output_file": "where the calibration is written (atomically)",
+    "image_folder": "default folder of board images",
+}
+CALIBRATION_PARAMETERS = {
+    "route": "sfm (COLMAP + PnP) or pnp (the board alone)",
+    "threads": "COLMAP threads",
+    "seed": "COLMAP's random seed",
+}
+BOARD_PARAMETERS = {
+    "squares_x": "board squares along its width",
+    "squares_y": "board squares along its height",
+    "square": "printed square side, metres",
+    "marker": "printed marker side, metres",
+    "dictionary": "ArUco dictionary",
+    "table_from_board": "board's top-left corner pose on the table [x, y, z, qx, qy, qz, qw]",
+}
+
+
 class Calibrator(Node):
     def __init__(self):
         super().__init__("calibrator")
-        self._read_parameters()
+        s = self.rig_settings = declare_settings(self, CalibratorSettings(), PARAMETERS)
+        self.cameras, self.intrinsics_file = list(s.cameras), s.intrinsics_file
+        self.output_file, self.image_folder = s.output_file, s.image_folder
+        target = declare_settings(self, CharucoTarget(), BOARD_PARAMETERS, prefix="board.")
+        self.settings = declare_settings(self, CalibrationSettings(target),
+                                         CALIBRATION_PARAMETERS)
         latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self.pub = self.create_publisher(CameraCalibration, "/osf/calibration", latched)
         self.create_service(Calibrate, "/osf/calibrate", self._on_calibrate)
@@ -44,33 +78,6 @@ class Calibrator(Node):
             self.get_logger().info(f"published the existing calibration {self.output_file}")
         except CalibrationFileError as err:
             self.get_logger().info(f"no calibration published yet ({err})")
-
-    def _read_parameters(self) -> None:
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        self.cameras = list(declare("cameras", ["cam0", "cam1", "cam2"], "rig camera names; "
-                                    "each needs <name>.png in the image folder"))
-        self.intrinsics_file = declare("intrinsics_file", "", "calibration file whose "
-                                       "intrinsics the rig cameras keep; empty = COLMAP's "
-                                       "estimate (sfm route)")
-        self.output_file = declare("output_file", "calib/rig.yaml", "where the calibration is "
-                                   "written (atomically)")
-        self.image_folder = declare("image_folder", "", "default folder of board images")
-        route = declare("route", "sfm", "sfm (COLMAP + PnP) or pnp (the board alone)")
-        pose = [float(v) for v in declare(
-            "board.table_from_board", list(CharucoTarget().table_from_board),
-            "board's top-left corner pose on the table [x, y, z, qx, qy, qz, qw]")]
-        target = CharucoTarget(
-            int(declare("board.squares_x", 7, "board squares along its width")),
-            int(declare("board.squares_y", 5, "board squares along its height")),
-            float(declare("board.square", 0.04, "printed square side, metres")),
-            float(declare("board.marker", 0.03, "printed marker side, metres")),
-            declare("board.dictionary", "DICT_5X5_100", "ArUco dictionary"), tuple(pose))
-        self.settings = CalibrationSettings(
-            target, route, threads=int(declare("threads", 2, "COLMAP threads")),
-            seed=int(declare("seed", 0, "COLMAP's random seed")))
 
     def _rig(self):
         if not self.intrinsics_file:
@@ -85,7 +92,7 @@ class Calibrator(Node):
     def _message(self, cameras) -> CameraCalibration:
         msg = CameraCalibration()
         msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = "table"
+        msg.header.frame_id = conv.TABLE_FRAME
         msg.cameras = [conv.arrays_to_calibrated_camera(c) for c in cameras]
         return msg
 
@@ -114,20 +121,7 @@ class Calibrator(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Calibrator()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CalibrationFileError, ValueError) as err:
-        print(f"calibrator: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("calibrator", Calibrator, args, startup_errors=(CalibrationFileError, ValueError))
 
 
 if __name__ == "__main__":

@@ -13,14 +13,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 
+from osf_common.nodes.parameters import declare_settings
+from osf_common.nodes.runner import run_node
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import CameraCalibration, MaskLabels, Observation
@@ -40,18 +39,18 @@ MASKS = ("topic", "background", "none")
 
 @dataclass(frozen=True)
 class IngestSettings:
-    cameras: tuple[str, ...]
-    calibration_file: str
-    source: str
-    opencv_sources: tuple[str, ...]
-    opencv_rate: float
-    mask_source: str
-    background_dir: str
-    width: int
-    height: int
-    stamp_tolerance: float
-    timeout: float
-    min_views: int
+    cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
+    calibration_file: str = ""      # empty: wait for /osf/calibration
+    source: str = "topics"
+    opencv_sources: tuple[str, ...] = ("",)
+    opencv_rate: float = 5.0
+    mask_source: str = "topic"
+    background_dir: str = ""
+    width: int = 128                # the appendix's estimation resolution
+    height: int = 128
+    stamp_tolerance: float = 0.05
+    timeout: float = 1.0
+    min_views: int = 0              # 0: all cameras
 
     def __post_init__(self):
         if not self.cameras:
@@ -70,10 +69,27 @@ class IngestSettings:
                 f"estimation size must be at least 8x8, got {self.width}x{self.height}")
 
 
+PARAMETERS = {
+    "cameras": "camera names, as in the calibration",
+    "calibration_file": "calib/*.yaml; empty = wait for /osf/calibration",
+    "source": "topics (/cameras/<cam>/image_raw) or opencv",
+    "opencv_sources": "opencv: one V4L2 device (index or /dev/videoN), video file or image "
+                      "folder per camera",
+    "opencv_rate": "opencv: capture rate, Hz",
+    "mask_source": "topic (/cameras/<cam>/mask and mask_labels), background or none",
+    "background_dir": "background masks: folder of <camera>.png empty-table captures",
+    "width": "estimation image width, px",
+    "height": "estimation image height, px",
+    "stamp_tolerance": "views within this many seconds of each other are one observation",
+    "timeout": "seconds to wait for a missing view",
+    "min_views": "fewest views an observation may have; 0 = all cameras",
+}
+
+
 class CameraIngest(Node):
     def __init__(self):
         super().__init__("camera_ingest")
-        s = self.settings = self._read_parameters()
+        s = self.settings = declare_settings(self, IngestSettings(), PARAMETERS)
         self.calibration: dict[str, conv.CameraArrays] = {}
         if s.calibration_file:
             self._set_calibration(load_calibration(s.calibration_file), s.calibration_file)
@@ -106,33 +122,6 @@ class CameraIngest(Node):
         self.create_timer(0.02, self._publish_ready)
         self.get_logger().info(f"ingesting {', '.join(s.cameras)} from {s.source} at "
                                f"{s.width}x{s.height}, masks: {s.mask_source}")
-
-    def _read_parameters(self) -> IngestSettings:
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        return IngestSettings(
-            cameras=tuple(declare("cameras", ["cam0", "cam1", "cam2"], "camera names, as in "
-                                  "the calibration")),
-            calibration_file=declare("calibration_file", "", "calib/*.yaml; empty = wait "
-                                     "for /osf/calibration"),
-            source=declare("source", "topics", "topics (/cameras/<cam>/image_raw) or opencv"),
-            opencv_sources=tuple(declare("opencv_sources", [""], "opencv: one V4L2 device "
-                                         "(index or /dev/videoN), video file or image folder "
-                                         "per camera")),
-            opencv_rate=float(declare("opencv_rate", 5.0, "opencv: capture rate, Hz")),
-            mask_source=declare("mask_source", "topic", "topic (/cameras/<cam>/mask and "
-                                "mask_labels), background or none"),
-            background_dir=declare("background_dir", "", "background masks: folder of "
-                                   "<camera>.png empty-table captures"),
-            width=int(declare("width", 128, "estimation image width, px")),
-            height=int(declare("height", 128, "estimation image height, px")),
-            stamp_tolerance=float(declare("stamp_tolerance", 0.05, "views within this many "
-                                          "seconds of each other are one observation")),
-            timeout=float(declare("timeout", 1.0, "seconds to wait for a missing view")),
-            min_views=int(declare("min_views", 0, "fewest views an observation may have; "
-                                  "0 = all cameras")))
 
     # --- calibration -----------------------------------------------------------------------
     def _set_calibration(self, cameras: list[conv.CameraArrays], where: str) -> None:
@@ -255,20 +244,8 @@ class CameraIngest(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CameraIngest()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CalibrationFileError, IngestError, ValueError) as err:
-        print(f"camera_ingest: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("camera_ingest", CameraIngest, args,
+             startup_errors=(CalibrationFileError, IngestError, ValueError))
 
 
 if __name__ == "__main__":

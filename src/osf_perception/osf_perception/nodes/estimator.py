@@ -9,47 +9,79 @@ good estimate kept.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
+from osf_common.cache import default_cache_dir
+from osf_common.nodes.parameters import declare, declare_settings
+from osf_common.nodes.runner import run_node
+from osf_common.task import TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import EstimateLight, SetGoalFromImage
-from osf_perception.estimation.light import LightSearch
-from osf_perception.estimation.pose import PoseSearch
+from osf_perception.estimation.light import SIM_LIGHT
+from osf_perception.estimation.pose import (
+    INITIAL_MASKS,
+    REFINE_MASKS,
+    TRACKING_MASKS,
+    PoseSearch,
+)
 from osf_perception.estimation.tracker import EstimationError, Tracker, TrackerSettings
 from osf_perception.ingest import IngestError, load_backgrounds
-from osf_perception.kiloosf.model import KiloOSF, ModelFileError
+from osf_perception.kiloosf.model import MODEL_FOLDER, KiloOSF, ModelFileError, model_file
 from osf_perception.kiloosf.renderer import render_views
 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    objects: tuple[str, ...]
-    model_dir: str
-    preset: str
-    tracker: TrackerSettings
-    background_dir: str
-    cameras: list[str]
+    objects: tuple[str, ...] = TASK_OBJECTS
+    model_dir: str = ""         # empty: the cache's kiloosf folder
+    preset: str = "quick"
+    background_dir: str = ""
+    cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
+    seed: int = 0
+
+
+PARAMETERS = {
+    "objects": "catalogue names to track",
+    "model_dir": "folder of <name>.<preset>.kiloosf.pt; empty = the cache's kiloosf folder",
+    "preset": "which trained models to load: quick or full",
+    "background_dir": "folder of <camera>.png empty-table captures the appearance loss renders "
+                      "over; empty = none",
+    "cameras": "cameras with an empty-table capture in background_dir",
+    "seed": "CMA-ES seed",
+}
+SEARCH_PARAMETERS = {
+    "sigma": "CMA-ES sigma",
+    "population": "population",
+    "iterations": "iterations",
+    "loss": "iou, mse or both",
+    "image_size": ("render candidates at this longer side, px; 0 = the observation's size", 0),
+    "per_object": "one search per object in turn, the others held (else all jointly)",
+    "yaw_sweep": "after the search, try each object at this many yaws over half a turn about "
+                 "its estimate and search again from a winner; 0 = off",
+}
+LIGHT_PARAMETERS = {
+    "sigma": "light search: sigma",
+    "population": "light: population",
+    "iterations": "light: iterations",
+}
 
 
 class Estimator(Node):
     def __init__(self):
         super().__init__("estimator")
         self.settings = s = self._read_parameters()
-        models = []
-        for name in s.objects:
-            path = Path(s.model_dir).expanduser() / f"{name}.{s.preset}.kiloosf.pt"
-            models.append(KiloOSF.load(path, name))
-        backgrounds = load_backgrounds(s.background_dir, s.cameras) if s.background_dir else None
-        self.tracker = Tracker(models, s.tracker, backgrounds)
+        model_dir = Path(s.model_dir or default_cache_dir() / MODEL_FOLDER).expanduser()
+        models = [KiloOSF.load(model_dir / model_file(name, s.preset), name)
+                  for name in s.objects]
+        backgrounds = load_backgrounds(s.background_dir, list(s.cameras)) \
+            if s.background_dir else None
+        self.tracker = Tracker(models, self.tracker_settings, backgrounds)
         self.latest_views = None
         self.scene_pub = self.create_publisher(SceneState, "/osf/scene", 5)
         self.goal_pub = self.create_publisher(SceneState, "/osf/goal", 5)
@@ -59,56 +91,27 @@ class Estimator(Node):
         self.create_service(EstimateLight, "/osf/estimate_light", self._on_estimate_light)
         self.create_service(SetGoalFromImage, "/osf/set_goal_from_image", self._on_goal)
         self.get_logger().info(f"estimating {', '.join(s.objects)} with {s.preset} models "
-                               f"from {s.model_dir}")
+                               f"from {model_dir}")
 
     def _read_parameters(self) -> EstimatorSettings:
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
+        s = declare_settings(self, EstimatorSettings(), PARAMETERS)
 
-        def search(prefix, sigma, population, iterations, loss, per_object=False, yaw_sweep=0):
-            size = int(declare(f"{prefix}.image_size", 0, f"{prefix}: render candidates at "
-                               "this longer side, px; 0 = the observation's size"))
-            return PoseSearch(
-                float(declare(f"{prefix}.sigma", sigma, f"{prefix} search: CMA-ES sigma")),
-                int(declare(f"{prefix}.population", population, f"{prefix}: population")),
-                int(declare(f"{prefix}.iterations", iterations, f"{prefix}: iterations")),
-                declare(f"{prefix}.loss", loss, f"{prefix}: iou, mse or both"), size or None,
-                bool(declare(f"{prefix}.per_object", per_object, f"{prefix}: one search per "
-                             "object in turn, the others held (else all jointly)")),
-                int(declare(f"{prefix}.yaw_sweep", yaw_sweep, f"{prefix}: after the search, "
-                            "try each object at this many yaws over half a turn about its "
-                            "estimate and search again from a winner; 0 = off")))
+        def search(prefix, defaults: PoseSearch) -> PoseSearch:
+            return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
 
-        from osf_sim_bridge.shards import default_cache_dir
-
-        objects = tuple(declare("objects", ["003_cracker_box", "006_mustard_bottle",
-                                            "010_potted_meat_can"], "catalogue names to track"))
-        model_dir = declare("model_dir", "", "folder of <name>.<preset>.kiloosf.pt; empty = "
-                            "the cache's kiloosf folder")
-        preset = declare("preset", "quick", "which trained models to load: quick or full")
-        background_dir = declare("background_dir", "", "folder of <camera>.png empty-table "
-                                 "captures the appearance loss renders over; empty = none")
-        cameras = list(declare("cameras", ["cam0", "cam1", "cam2"], "cameras with an "
-                               "empty-table capture in background_dir"))
-        light_model = declare("light.model", "sim", "sim, real or none (keep the default "
+        light_model = declare(self, "light.model", "sim", "sim, real or none (keep the default "
                               "light)")
         light = None
         if light_model != "none":
-            light = LightSearch(light_model,
-                                float(declare("light.sigma", 0.8, "light search: sigma")),
-                                int(declare("light.population", 50, "light: population")),
-                                int(declare("light.iterations", 3, "light: iterations")))
-        tracker = TrackerSettings(
-            initial=search("initial", 0.2, 500, 10, "iou"),
-            refine=(search("refine", 0.01, 16, 8, "iou", per_object=True, yaw_sweep=24)
-                    if declare("refine.enabled", True, "after the initial search, a narrow "
-                               "per-object one (ours; false = the appendix's search only)")
-                    else None),
-            tracking=search("tracking", 0.01, 50, 2, "iou"),
-            light=light, seed=int(declare("seed", 0, "CMA-ES seed")))
-        return EstimatorSettings(objects, model_dir or str(default_cache_dir() / "kiloosf"),
-                                 preset, tracker, background_dir, cameras)
+            light = declare_settings(self, replace(SIM_LIGHT, model=light_model),
+                                     LIGHT_PARAMETERS, prefix="light.")
+        refine = declare(self, "refine.enabled", True, "after the initial search, a narrow "
+                         "per-object one (ours; false = the appendix's search only)")
+        self.tracker_settings = TrackerSettings(
+            initial=search("initial", INITIAL_MASKS),
+            refine=search("refine", REFINE_MASKS) if refine else None,
+            tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed)
+        return s
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
@@ -135,7 +138,7 @@ class Estimator(Node):
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
             return
-        if first and self.tracker.state.light_estimate is not None:
+        if first and self.tracker.state.light_fit is not None:
             self.light_pub.publish(self._light_msg(msg.header.stamp))
         scene = self._scene(result, len(views), msg.step, msg.header.stamp)
         self.scene_pub.publish(scene)
@@ -151,15 +154,9 @@ class Estimator(Node):
 
     def _light_msg(self, stamp) -> LightEstimate:
         st = self.tracker.state
-        msg = LightEstimate()
-        msg.header.stamp, msg.header.frame_id = stamp, conv.TABLE_FRAME
-        p = st.light.position or st.light.direction
-        msg.position.x, msg.position.y, msg.position.z = (float(v) for v in p)
-        look = st.light.look_at or (0.0, 0.0, 0.0)
-        msg.look_at.x, msg.look_at.y, msg.look_at.z = (float(v) for v in look)
-        msg.intensity = float(st.light.intensity)
-        msg.loss = float(st.light_estimate.loss)
-        return msg
+        return conv.arrays_to_light(conv.LightArrays(
+            st.light.position or st.light.direction, st.light.look_at or (0.0, 0.0, 0.0),
+            st.light.intensity, st.light_fit.loss), stamp)
 
     def _publish_overlay(self, view, header) -> None:
         cam = conv.CameraArrays(view.camera_name, view.intrinsics, view.table_from_camera)
@@ -200,20 +197,8 @@ class Estimator(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Estimator()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ModelFileError, IngestError, ValueError) as err:
-        print(f"estimator: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("estimator", Estimator, args, startup_errors=(ModelFileError, IngestError,
+                                                          ValueError))
 
 
 if __name__ == "__main__":

@@ -17,28 +17,81 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import torch
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 
+from osf_common.cache import default_cache_dir
+from osf_common.nodes.parameters import declare_settings
+from osf_common.nodes.runner import run_node
+from osf_common.task import EPISODE_ACTIONS
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import SceneState
 from osf_planner.mppi import MPPIConfig, samples_for
-from osf_planner.planner import CostConfig, PlanningError, PushPlanner, position_errors
-from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics
+from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
 from osf_planner.propnet.rotations import rotation_between
+from osf_planner.push_planner import CostConfig, PlanningError, PushPlanner, position_errors
 
 MODES = ("closed_loop", "open_loop")
 
 
+@dataclass(frozen=True)
+class PlannerSettings:
+    preset: str = "full"
+    model_path: str = ""            # empty: the cache's dynamics/propnet.<preset>.pt
+    mode: str = "closed_loop"
+    samples: int = 0                # 0: the appendix's count for the goal's number of objects
+    open_loop_iterations: int = 10
+    seed: int = 0
+    scene_timeout: float = 1.0
+    max_speed: float = 0.45
+    episode_actions: int = EPISODE_ACTIONS
+    position_tolerance: float = 0.0
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+
+
+PARAMETERS = {
+    "preset": "which trained dynamics to load: quick or full",
+    "model_path": "dynamics model file; empty = the cache's dynamics/propnet.<preset>.pt",
+    "mode": "closed_loop: replan after every action; open_loop: plan once, then play the "
+            "sequence",
+    "samples": "MPPI samples; 0 = 800 for 3 objects, else 400",
+    "open_loop_iterations": "open loop: MPPI iterations on the first scene",
+    "seed": "MPPI seed",
+    "scene_timeout": "seconds without a fresh scene before the pusher is stopped",
+    "max_speed": "never command a faster pusher, m/s",
+    "episode_actions": "actions per episode when the goal comes on /osf/goal or max_steps is 0",
+    "position_tolerance": "stop early when the mean position error is below, m; 0 = never",
+}
+MPPI_PARAMETERS = {
+    "horizon": "MPPI horizon, actions",
+    "gamma": "MPPI temperature on normalised costs",
+    "noise_variance": "sampling noise variance per action dimension, (m/s)^2",
+    "beta": "noise correlation between consecutive steps",
+    "action_limit": "velocity bound per axis, m/s",
+    "cost_scale": "gamma's costs are divided by median - min (median) or max - min (range) "
+                  "over the samples",
+    "iterations": "closed loop: MPPI updates per replan",
+}
+COST_PARAMETERS = {
+    "final_weight": "weight of the horizon's end",
+    "orientation_weight": "cost in metres per radian of orientation error",
+    "approach_weight": "cost in metres per metre from the pusher to the spot behind the object "
+                       "farthest from its goal",
+}
+
+
 @dataclass
-class Episode:
+class PushEpisode:
+    """One push-to-goal run: its goal, its budget, and how far it has got."""
+
     goal: conv.SceneArrays
     max_steps: int
     tolerance: float
@@ -60,7 +113,7 @@ class Planner(Node):
         self.scene: conv.SceneArrays | None = None
         self.scene_time = -math.inf
         self.scene_key = None
-        self.episode: Episode | None = None
+        self.episode: PushEpisode | None = None
         self._lock = threading.RLock()
         self._stopped_for_staleness = False
         self._last_stop = -math.inf
@@ -79,52 +132,17 @@ class Planner(Node):
                                f"{'auto' if self.mppi_samples_auto else self.mppi.samples}")
 
     def _read_parameters(self) -> None:
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        from osf_planner.propnet.training import model_path
-        from osf_sim_bridge.shards import default_cache_dir
-
-        preset = declare("preset", "full", "which trained dynamics to load: quick or full")
-        path = declare("model_path", "", "dynamics model file; empty = the cache's "
-                       "dynamics/propnet.<preset>.pt")
-        self.model_path = Path(path) if path else model_path(default_cache_dir(), preset)
-        self.mode = declare("mode", "closed_loop", "closed_loop: replan after every action; "
-                            "open_loop: plan once, then play the sequence")
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
-        samples = int(declare("samples", 0, "MPPI samples; 0 = 800 for 3 objects, else 400"))
-        self.mppi = MPPIConfig(
-            horizon=int(declare("horizon", 30, "MPPI horizon, actions")),
-            samples=max(samples, 2),
-            gamma=float(declare("gamma", 10.0, "MPPI temperature on normalised costs")),
-            noise_variance=float(declare("noise_variance", 0.04, "sampling noise variance "
-                                         "per action dimension, (m/s)^2")),
-            beta=float(declare("beta", 0.5, "noise correlation between consecutive steps")),
-            action_limit=float(declare("action_limit", 0.3, "velocity bound per axis, m/s")),
-            cost_scale=declare("cost_scale", "median", "gamma's costs are divided by median - "
-                               "min (median) or max - min (range) over the samples"),
-            iterations=int(declare("iterations", 2, "closed loop: MPPI updates per replan")))
-        self.mppi_samples_auto = samples == 0
-        self.cost = CostConfig(
-            final_weight=float(declare("final_weight", 1.0, "weight of the horizon's end")),
-            orientation_weight=float(declare("orientation_weight", 0.0, "cost in metres per "
-                                             "radian of orientation error")),
-            approach_weight=float(declare("approach_weight", 0.3, "cost in metres per metre "
-                                          "from the pusher to the spot behind the object "
-                                          "farthest from its goal")))
-        self.open_loop_iterations = int(declare("open_loop_iterations", 10, "open loop: MPPI "
-                                                "iterations on the first scene"))
-        self.seed = int(declare("seed", 0, "MPPI seed"))
-        self.scene_timeout = float(declare("scene_timeout", 1.0, "seconds without a fresh "
-                                           "scene before the pusher is stopped"))
-        self.max_speed = float(declare("max_speed", 0.45, "never command a faster pusher, m/s"))
-        self.episode_actions = int(declare("episode_actions", 50, "actions per episode when "
-                                           "the goal comes on /osf/goal or max_steps is 0"))
-        self.position_tolerance = float(declare("position_tolerance", 0.0, "stop early when "
-                                                "the mean position error is below, m; 0 = "
-                                                "never"))
+        s = self.settings = declare_settings(self, PlannerSettings(), PARAMETERS)
+        self.model_path = (Path(s.model_path) if s.model_path
+                           else model_path(default_cache_dir(), s.preset))
+        self.mode, self.seed = s.mode, s.seed
+        self.scene_timeout, self.max_speed = s.scene_timeout, s.max_speed
+        self.episode_actions = s.episode_actions
+        self.open_loop_iterations = s.open_loop_iterations
+        self.mppi = declare_settings(self, replace(MPPIConfig(), samples=max(s.samples, 2)),
+                                     MPPI_PARAMETERS)
+        self.mppi_samples_auto = s.samples == 0
+        self.cost = declare_settings(self, CostConfig(), COST_PARAMETERS)
 
     # --- commands --------------------------------------------------------------------------
     def _publish(self, v) -> None:
@@ -135,14 +153,14 @@ class Planner(Node):
         speed = float(np.linalg.norm(v))
         if speed > self.max_speed:
             v = v * (self.max_speed / speed)
-        msg = TwistStamped()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = conv.TABLE_FRAME
-        msg.twist.linear.x, msg.twist.linear.y = float(v[0]), float(v[1])
-        self.cmd_pub.publish(msg)
+        self.cmd_pub.publish(conv.planar_velocity_to_twist(v, self.get_clock().now().to_msg()))
 
     def stop_pusher(self) -> None:
         self._publish(np.zeros(2))
+
+    def on_shutdown(self) -> None:
+        if self.context.ok():
+            self.stop_pusher()
 
     # --- scenes ----------------------------------------------------------------------------
     def _on_scene(self, msg: SceneState) -> None:
@@ -161,8 +179,7 @@ class Planner(Node):
         """Stop the pusher on a stale scene. Never waits for the lock: while a scene is
         being planned on it is fresh, and a timer callback blocked here would hold one of
         the executor's threads every period until none is left, after which the executor
-        spins on the ready timer and starves the planning of the GIL (seen: 40-70 s per
-        action)."""
+        spins on the ready timer and starves the planning of the GIL."""
         if not self._lock.acquire(blocking=False):
             return
         try:
@@ -222,7 +239,7 @@ class Planner(Node):
         ep.steps += 1
         self._publish(v)
 
-    def _plan_open_loop(self, poses, lo, hi, ep: Episode) -> np.ndarray:
+    def _plan_open_loop(self, poses, lo, hi, ep: PushEpisode) -> np.ndarray:
         planner = PushPlanner(self.dynamics, replace(self.push_planner.mppi.config,
                                                      horizon=ep.max_steps), self.cost,
                               self.seed)
@@ -231,7 +248,8 @@ class Planner(Node):
                                      self.open_loop_iterations)
 
     # --- episodes --------------------------------------------------------------------------
-    def start_episode(self, goal: conv.SceneArrays, max_steps: int, tolerance: float) -> Episode:
+    def start_episode(self, goal: conv.SceneArrays, max_steps: int,
+                      tolerance: float) -> PushEpisode:
         with self._lock:
             if self.episode is not None and not self.episode.done.is_set():
                 self._finish(False, "replaced by a new goal")
@@ -240,7 +258,7 @@ class Planner(Node):
                 config = replace(config, samples=samples_for(len(goal.names)))
             self.push_planner = PushPlanner(self.dynamics, config, self.cost, self.seed)
             self.push_planner.set_goal(goal.poses)
-            self.episode = Episode(goal, max_steps or self.episode_actions, tolerance)
+            self.episode = PushEpisode(goal, max_steps or self.episode_actions, tolerance)
             self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
                                    f"{self.episode.max_steps} actions")
             if time.monotonic() - self.scene_time > self.scene_timeout:
@@ -261,7 +279,7 @@ class Planner(Node):
     def _on_goal_topic(self, msg: SceneState) -> None:
         try:
             goal = conv.scene_to_arrays(msg)
-            self.start_episode(goal, self.episode_actions, self.position_tolerance)
+            self.start_episode(goal, self.episode_actions, self.settings.position_tolerance)
         except (conv.ConversionError, PlanningError) as err:
             self.get_logger().error(f"ignoring goal: {err}")
 
@@ -290,7 +308,7 @@ class Planner(Node):
             handle.abort()
         return self._result(ep)
 
-    def _result(self, ep: Episode) -> PushToGoal.Result:
+    def _result(self, ep: PushEpisode) -> PushToGoal.Result:
         result = PushToGoal.Result(success=ep.success, message=ep.message, steps=ep.steps,
                                    object_names=list(ep.goal.names))
         if self.scene is not None:
@@ -306,24 +324,8 @@ class Planner(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = Planner()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (DynamicsFileError, ValueError) as err:
-        print(f"planner: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            if rclpy.ok():
-                node.stop_pusher()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("planner", Planner, args, startup_errors=(DynamicsFileError, ValueError),
+             executor=lambda: MultiThreadedExecutor(num_threads=4))
 
 
 if __name__ == "__main__":

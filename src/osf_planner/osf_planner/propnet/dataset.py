@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from osf_common.shards import read_dataset
 from osf_planner.propnet.graph import node_features, pusher_box
 from osf_planner.propnet.rotations import (
     heading_motion,
@@ -22,7 +23,6 @@ from osf_planner.propnet.rotations import (
     to_heading,
     yaw_of,
 )
-from osf_sim_bridge.shards import read_dataset
 
 
 @dataclass

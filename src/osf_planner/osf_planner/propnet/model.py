@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from osf_common.model_files import read_model_file, write_model_file
 from osf_planner.propnet.encoder import EdgeEncoder, NodeEncoder
 from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pusher_box
 from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
@@ -37,13 +38,17 @@ from osf_planner.propnet.rotations import (
     to_heading,
     yaw_of,
 )
-from osf_sim_bridge.model_files import read_model_file, write_model_file
 
 FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 2     # 2: heading frames
 OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of a metre
 ACTION_SCALE = 0.3   # m/s: the action bound
 EDGE_GEOMETRY = 8    # offset in the table frame (3) and in the receiver's heading frame (3),
                      # the pusher's action in the receiver's heading frame (2)
+
+
+def model_path(cache: Path, preset: str) -> Path:
+    """Where ``train_dynamics --preset <preset>`` saves the model under a cache folder."""
+    return Path(cache) / "dynamics" / f"propnet.{preset}.pt"
 
 
 class DynamicsFileError(RuntimeError):

@@ -21,8 +21,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from osf_common.atomic import atomic_write
 from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
-from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics
+from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics, model_path
 from osf_planner.propnet.rotations import rotation_between
 from osf_sim_bridge.scenes import SceneConfig
 from osf_sim_bridge.world import WorldConfig
@@ -47,8 +48,8 @@ class TrainPreset:
 # quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
 # actions, too few in a small set, so its short trajectories start the pusher among the objects
 # (and settle for 1 s instead of 1000 steps); full follows the appendix, which leaves the
-# number of trajectories open: 1000 left the 3-step error at 0.47 of not moving, data-bound
-# (training loss falling, validation flat from epoch 19).
+# number of trajectories open: 3000, since fewer left the model data-bound
+# (benchmarks/README.md).
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
@@ -60,10 +61,6 @@ PRESETS = {
 def data_dir(cache: Path, preset: TrainPreset, seed: int) -> Path:
     name = f"{preset.name}_{preset.trajectories}x{preset.steps}_seed{seed}"
     return Path(cache) / "push_data" / name
-
-
-def model_path(cache: Path, preset: str) -> Path:
-    return Path(cache) / "dynamics" / f"propnet.{preset}.pt"
 
 
 def state_error(model: PropNetDynamics, pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
@@ -161,10 +158,11 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
         history.append(scores)
         if best is None or scores["loss"] < best["loss"]:
             best = {**scores, "state": {k: v.clone() for k, v in model.state_dict().items()}}
-        torch.save({"model": model.state_dict(), "optimiser": optimiser.state_dict(),
-                    "history": history, "best": best, "epoch": epoch + 1,
-                    "preset": asdict(preset), "data": str(data), "version": FILE_VERSION,
-                    "rng": torch.get_rng_state()}, checkpoint)
+        state = {"model": model.state_dict(), "optimiser": optimiser.state_dict(),
+                 "history": history, "best": best, "epoch": epoch + 1,
+                 "preset": asdict(preset), "data": str(data), "version": FILE_VERSION,
+                 "rng": torch.get_rng_state()}
+        atomic_write(checkpoint, lambda f, state=state: torch.save(state, f))
         bar.set_postfix(val_mm=f"{scores['rollout_pos_err_mm']:.2f}")
         bar.update(1)
     bar.close()
@@ -193,7 +191,8 @@ def train_dynamics(preset: TrainPreset, cache: Path, seed: int = 0, progress: bo
 
 
 def main(argv=None) -> int:
-    from osf_sim_bridge.shards import DatasetError, default_cache_dir
+    from osf_common.cache import default_cache_dir
+    from osf_common.shards import DatasetError
 
     p = argparse.ArgumentParser(description="Train the PropNet dynamics on random pushes "
                                 "(generated if missing); resumable.")

@@ -16,28 +16,28 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PointStamped, TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
 
+from osf_common.nodes.parameters import declare_settings
+from osf_common.nodes.runner import run_node
+from osf_common.share import installed_file
+from osf_common.task import TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import MaskLabels, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.camera import Light, SimCamera
-from osf_sim_bridge.episode import Episode, EpisodeState
-from osf_sim_bridge.joint_trajectory import TrajectoryError
-from osf_sim_bridge.nodes.share import installed_calibration
-from osf_sim_bridge.vx300s import JOINT_NAMES, PusherTool, load_mount
+from osf_sim_bridge.rig import RigState, SimRig
 from osf_sim_bridge.world import ArmMount, WorldConfig
+from osf_viperx.joint_trajectory import TrajectoryError
+from osf_viperx.vx300s import JOINT_NAMES, PusherTool, load_mount
 
 MODES = ("lockstep", "continuous")
 PUSHERS = ("cylinder", "vx300s")
@@ -45,25 +45,25 @@ PUSHERS = ("cylinder", "vx300s")
 
 @dataclass(frozen=True)
 class BridgeSettings:
-    cameras_file: str
-    objects: tuple[str, ...]
-    seed: int
-    mode: str
-    max_speed: float
-    command_timeout: float
-    control_rate: float
-    publish_rate: float
-    render_width: int
-    render_height: int
-    settle_steps: int
-    ycb_root: str
-    light_direction: tuple[float, float, float]
-    shadow: bool
-    pusher: str
-    mount_file: str
-    robot_name: str
-    tool_offset: tuple[float, float, float]
-    arm_ready_xy: tuple[float, float]
+    cameras_file: str = ""      # empty: the installed sim_default.yaml
+    objects: tuple[str, ...] = TASK_OBJECTS
+    seed: int = 0
+    mode: str = "lockstep"
+    max_speed: float = 0.5
+    command_timeout: float = 0.5
+    control_rate: float = 60.0
+    publish_rate: float = 5.0
+    render_width: int = 0       # 0: the calibration's native size
+    render_height: int = 0
+    settle_steps: int = 1000
+    ycb_root: str = ""
+    light_direction: tuple[float, float, float] = (0.3, -0.4, 0.85)
+    shadow: bool = True
+    pusher: str = "cylinder"
+    mount_file: str = ""        # empty: the installed vx300s_mount.yaml
+    robot_name: str = "vx300s"
+    tool_offset: tuple[float, float, float] = PusherTool().offset
+    arm_ready_xy: tuple[float, float] = (0.0, 0.15)
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -80,18 +80,48 @@ class BridgeSettings:
             raise ValueError("render_width and render_height are both 0 (native) or both > 0")
 
 
+PARAMETERS = {
+    "cameras_file": "calibration file of the simulated rig (calib/README.md format); empty = "
+                    "the installed sim_default.yaml",
+    "objects": "catalogue names placed at each reset unless the reset names its own",
+    "seed": "seed of the first episode's scene",
+    "mode": "lockstep: one action per command; continuous: follow commands in real time",
+    "max_speed": "pusher speed limit, m/s; faster commands are scaled down",
+    "command_timeout": "continuous mode: stop the pusher when the last command is older, s",
+    "control_rate": "continuous mode: physics update rate, Hz",
+    "publish_rate": "continuous mode: camera and state publishing rate, Hz",
+    "render_width": "render width, px; 0 = the calibration's native size",
+    "render_height": "render height, px; 0 = native",
+    "settle_steps": "physics steps objects settle after a reset",
+    "ycb_root": "folder of YCB meshes; empty = catalogue proxies",
+    "light_direction": "direction toward the light, table frame",
+    "shadow": "render shadows",
+    "pusher": "cylinder: the velocity-driven floating pusher; vx300s: the simulated ViperX "
+              "300, driven by joint trajectories (continuous mode)",
+    "mount_file": "pusher vx300s: the arm's mount file; empty = the installed "
+                  "vx300s_mount.yaml",
+    "robot_name": "pusher vx300s: namespace of its arm_controller and joint_states",
+    "tool_offset": "pusher vx300s: tip in the end-effector frame, m",
+    "arm_ready_xy": "pusher vx300s: where the driver brings the pusher down (objects are "
+                    "placed clear of it), m",
+}
+
+
 class PyBulletBridge(Node):
     def __init__(self):
         super().__init__("pybullet_bridge")
-        self.settings = self._read_parameters()
-        s = self.settings
+        s = declare_settings(self, BridgeSettings(), PARAMETERS)
+        self.settings = s = replace(
+            s, cameras_file=s.cameras_file or installed_file("osf_sim_bridge",
+                                                             "calib/sim_default.yaml"),
+            mount_file=s.mount_file or installed_file("osf_viperx", "calib/vx300s_mount.yaml"))
         cams = [SimCamera.from_calibration(c) for c in load_calibration(s.cameras_file)]
         if s.render_width:
             cams = [c.scaled(s.render_width, s.render_height) for c in cams]
         arm = None
         if s.pusher == "vx300s":
             arm = ArmMount(load_mount(s.mount_file), PusherTool(offset=s.tool_offset))
-        self.episode = Episode(
+        self.rig = SimRig(
             cams, WorldConfig(pusher_max_speed=s.max_speed, settle_steps=s.settle_steps),
             light=Light(direction=s.light_direction, shadow=s.shadow), ycb_root=s.ycb_root or None,
             arm=arm, keep_clear=[s.arm_ready_xy])
@@ -122,67 +152,20 @@ class PyBulletBridge(Node):
             self.create_timer(1.0 / s.control_rate, self._on_control_tick)
             self.create_timer(1.0 / s.publish_rate, self._publish_observation)
 
-        self.episode.reset(s.seed, list(s.objects))
+        self.rig.reset(s.seed, list(s.objects))
         self.get_logger().info(
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
             f"{', '.join(s.objects)}, seed {s.seed}")
         self._publish_observation()
 
-    # --- parameters ------------------------------------------------------------------------
-    def _read_parameters(self) -> BridgeSettings:
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        cameras_file = declare("cameras_file", "", "calibration file of the simulated rig "
-                               "(calib/README.md format); empty = the installed sim_default.yaml")
-        mount_file = declare("mount_file", "", "pusher vx300s: the arm's mount file; empty = "
-                             "the installed vx300s_mount.yaml")
-        return BridgeSettings(
-            cameras_file=cameras_file or installed_calibration("sim_default.yaml"),
-            objects=tuple(declare("objects", ["003_cracker_box", "006_mustard_bottle",
-                                              "010_potted_meat_can"],
-                                  "catalogue names placed at each reset unless the reset names "
-                                  "its own")),
-            seed=int(declare("seed", 0, "seed of the first episode's scene")),
-            mode=declare("mode", "lockstep", "lockstep: one action per command; continuous: "
-                         "follow commands in real time"),
-            max_speed=float(declare("max_speed", 0.5, "pusher speed limit, m/s; faster "
-                                    "commands are scaled down")),
-            command_timeout=float(declare("command_timeout", 0.5, "continuous mode: stop the "
-                                          "pusher when the last command is older, s")),
-            control_rate=float(declare("control_rate", 60.0, "continuous mode: physics "
-                                       "update rate, Hz")),
-            publish_rate=float(declare("publish_rate", 5.0, "continuous mode: camera and "
-                                       "state publishing rate, Hz")),
-            render_width=int(declare("render_width", 0, "render width, px; 0 = the "
-                                     "calibration's native size")),
-            render_height=int(declare("render_height", 0, "render height, px; 0 = native")),
-            settle_steps=int(declare("settle_steps", 1000, "physics steps objects settle "
-                                     "after a reset")),
-            ycb_root=declare("ycb_root", "", "folder of YCB meshes; empty = catalogue proxies"),
-            light_direction=tuple(float(v) for v in declare(
-                "light_direction", [0.3, -0.4, 0.85], "direction toward the light, table "
-                "frame")),
-            shadow=bool(declare("shadow", True, "render shadows")),
-            pusher=declare("pusher", "cylinder", "cylinder: the velocity-driven floating "
-                           "pusher; vx300s: the simulated ViperX 300, driven by joint "
-                           "trajectories (continuous mode)"),
-            mount_file=mount_file or installed_calibration("vx300s_mount.yaml"),
-            robot_name=declare("robot_name", "vx300s", "pusher vx300s: namespace of its "
-                               "arm_controller and joint_states"),
-            tool_offset=tuple(float(v) for v in declare(
-                "tool_offset", [0.10, 0.0, 0.0], "pusher vx300s: tip in the end-effector "
-                "frame, m")),
-            arm_ready_xy=tuple(float(v) for v in declare(
-                "arm_ready_xy", [0.0, 0.15], "pusher vx300s: where the driver brings the "
-                "pusher down (objects are placed clear of it), m")))
+    def on_shutdown(self) -> None:
+        self.rig.close()
 
     # --- callbacks -------------------------------------------------------------------------
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
         names = list(request.object_names) or list(self.settings.objects)
         try:
-            state = self.episode.reset(int(request.seed), names)
+            state = self.rig.reset(int(request.seed), names)
         except (KeyError, ValueError, RuntimeError) as err:
             response.success, response.message = False, str(err).strip("'\"")
             self.get_logger().warning(f"reset refused: {response.message}")
@@ -194,12 +177,12 @@ class PyBulletBridge(Node):
         return response
 
     def _on_command(self, msg: TwistStamped) -> None:
-        v = np.array([msg.twist.linear.x, msg.twist.linear.y])
-        rest = [msg.twist.linear.z, msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z]
-        if not np.all(np.isfinite(v)) or not np.all(np.isfinite(rest)):
-            self.get_logger().warning(f"refused pusher command with NaN or inf: {v.tolist()}")
+        try:
+            v, not_planar = conv.twist_to_planar_velocity(msg)
+        except conv.ConversionError as err:
+            self.get_logger().warning(f"pusher command refused: {err}")
             return
-        if any(abs(r) > 1e-9 for r in rest):
+        if not_planar:
             self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
                                       "angular components", throttle_duration_sec=5.0)
         speed = float(np.linalg.norm(v))
@@ -208,7 +191,7 @@ class PyBulletBridge(Node):
                                       f"{self.settings.max_speed} m/s limit: clamped")
         if self.settings.mode == "lockstep":
             try:
-                self.episode.act(v)
+                self.rig.act(v)
             except ValueError as err:  # the world's own check; never take the node down
                 self.get_logger().error(f"pusher command refused: {err}")
                 return
@@ -218,14 +201,14 @@ class PyBulletBridge(Node):
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
-            self.episode.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
+            self.rig.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
         except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"joint trajectory refused: {err}")
 
     def _on_control_tick(self) -> None:
         now = time.monotonic()
         elapsed, self._last_tick = now - self._last_tick, now
-        world = self.episode.world
+        world = self.rig.world
         if now - self._command_time > self.settings.command_timeout:
             self._command = np.zeros(2)
         substeps = min(int(round(elapsed / world.config.time_step)), 4 * world.config.action_steps)
@@ -238,10 +221,9 @@ class PyBulletBridge(Node):
     # --- publishing ------------------------------------------------------------------------
     def _publish_observation(self):
         stamp = self.get_clock().now().to_msg()
-        header = Header(stamp=stamp, frame_id=conv.TABLE_FRAME)
-        state = self.episode.state()
+        state = self.rig.state()
         labels = list(state.names)
-        for cam, render in self.episode.observe():
+        for cam, render in self.rig.observe():
             image_pub, info_pub, mask_pub, labels_pub = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
             image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
@@ -250,34 +232,18 @@ class PyBulletBridge(Node):
             labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
         self._truth_pub.publish(self._scene_msg(state, stamp))
         if self._pusher_pub is not None:
-            pusher = PointStamped(header=header)
-            pusher.point.x, pusher.point.y, pusher.point.z = (float(v) for v in state.pusher)
-            self._pusher_pub.publish(pusher)
+            self._pusher_pub.publish(conv.array_to_pusher_state(state.pusher, stamp))
         return stamp
 
-    def _scene_msg(self, state: EpisodeState, stamp) -> SceneState:
+    def _scene_msg(self, state: RigState, stamp) -> SceneState:
         arrays = conv.SceneArrays(state.names, state.poses, state.bbox_min, state.bbox_max,
                                   np.ones(len(state.names)), state.pusher, state.step)
         return conv.arrays_to_scene(arrays, stamp)
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PyBulletBridge()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CalibrationFileError, ValueError, KeyError, RuntimeError) as err:
-        # Start-up errors (bad parameters, a missing calibration file) end the node with a reason.
-        print(f"pybullet_bridge: {err}", flush=True)
-        raise SystemExit(2) from None
-    finally:
-        if node is not None:
-            node.episode.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node("pybullet_bridge", PyBulletBridge, args,
+             startup_errors=(CalibrationFileError, ValueError, KeyError, RuntimeError))
 
 
 if __name__ == "__main__":

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from osf_sim_bridge.joint_trajectory import JointPath
-from osf_sim_bridge.vx300s import (
+from osf_viperx.joint_trajectory import JointPath
+from osf_viperx.vx300s import (
     MAX_JOINT_SPEED,
     SLEEP_POSE,
     IKError,
@@ -170,9 +170,6 @@ class PusherDriver:
     def tip(self) -> np.ndarray | None:
         """Measured tip position (table frame), if a joint state has come."""
         return None if self.measured is None else self.kin.tip(self.measured)
-
-    def planned_tip(self, now: float) -> np.ndarray:
-        return self.kin.tip(self._planned_q(now))
 
     def _planned_q(self, now: float) -> np.ndarray:
         if self.plan is not None:

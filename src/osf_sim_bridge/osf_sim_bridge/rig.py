@@ -1,4 +1,5 @@
-"""A simulated episode as the bridge node runs it: reset by seed, act, look through the rig.
+"""The simulated rig as the bridge node runs it: reset an episode by seed, act, look through
+the cameras.
 
 This is everything the pybullet_bridge node does apart from speaking ROS, so it is tested
 without ROS: an episode's initial scene comes from the appendix's scene sampler seeded by the
@@ -14,12 +15,12 @@ import numpy as np
 from osf_sim_bridge.camera import Light, Render, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import SceneConfig, sample_scene
-from osf_sim_bridge.vx300s import PusherKinematics
 from osf_sim_bridge.world import ArmMount, World, WorldConfig
+from osf_viperx.vx300s import PusherKinematics
 
 
 @dataclass
-class EpisodeState:
+class RigState:
     step: int
     names: list[str]
     poses: np.ndarray       # (N, 7)
@@ -28,7 +29,7 @@ class EpisodeState:
     pusher: np.ndarray      # (3,)
 
 
-class Episode:
+class SimRig:
     """With an ``arm``, objects are placed clear of the arm's pusher tip and of ``keep_clear``
     (the driver's ready spot, where the pusher comes down)."""
 
@@ -49,7 +50,7 @@ class Episode:
     def close(self) -> None:
         self.world.close()
 
-    def reset(self, seed: int, names: list[str]) -> EpisodeState:
+    def reset(self, seed: int, names: list[str]) -> RigState:
         """A fresh scene of ``names`` drawn with ``seed``; the same seed gives the same scene."""
         if not names:
             raise ValueError("an episode needs at least one object")
@@ -67,9 +68,9 @@ class Episode:
         """One action (50/240 s at ``velocity``, clamped to the limit); the applied velocity."""
         return self.world.step(velocity)
 
-    def state(self) -> EpisodeState:
+    def state(self) -> RigState:
         lo, hi = self.world.bboxes()
-        return EpisodeState(self.world.steps, list(self.world.names), self.world.object_poses(),
+        return RigState(self.world.steps, list(self.world.names), self.world.object_poses(),
                             lo, hi, self.world.pusher_position())
 
     def observe(self) -> list[tuple[SimCamera, Render]]:

@@ -10,23 +10,18 @@ run. Shards are written to a temporary file and renamed, so a shard that exists 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from osf_common.atomic import atomic_write
 
 FORMAT_VERSION = 1
 
 
 class DatasetError(RuntimeError):
     """A dataset folder that cannot be used as asked; the text says why and what to do."""
-
-
-def default_cache_dir() -> Path:
-    """Where artefacts live unless told otherwise: $OSF_PUSH_CACHE, else ~/.cache/osf-push."""
-    return Path(os.environ.get("OSF_PUSH_CACHE", Path.home() / ".cache" / "osf-push"))
 
 
 def shard_path(folder: Path, index: int) -> Path:
@@ -103,15 +98,3 @@ def read_dataset(folder: Path, kind: str) -> tuple[dict, list[dict[str, np.ndarr
         raise DatasetError(f"{folder} has no shards yet; run its generator")
     return manifest, [read_shard(p) for p in paths]
 
-
-def atomic_write(path: Path, write) -> None:
-    """Write through a temporary file renamed into place: a file that exists is complete."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

@@ -2,7 +2,7 @@
 /viperx_driver:
   ros__parameters:
     robot_name: vx300s        # /vx300s/arm_controller/joint_trajectory, /vx300s/joint_states
-    mount_file: ""            # "" = share/osf_sim_bridge/calib/vx300s_mount.yaml
+    mount_file: ""            # "" = share/osf_viperx/calib/vx300s_mount.yaml
     trajectory_topic: ""
     joint_states_topic: ""
     mode: action              # or continuous

@@ -10,14 +10,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from osf_sim_bridge.shards import atomic_write
+from osf_common.atomic import atomic_write
 
 
 def write_model_file(path: str | Path, kind: str, version: int, content: dict) -> None:
     import torch
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(path, lambda f: torch.save({"format": kind, "version": version, **content}, f))
 
 

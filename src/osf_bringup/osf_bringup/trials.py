@@ -1,4 +1,4 @@
-"""The pushing task (fixed, so results compare) and closed-loop episodes in the simulator.
+"""Trials of the pushing task in the simulator: closed loop on ground truth, no ROS.
 
 Start and goal scenes are drawn independently from the appendix's scene distribution (objects
 at x, y in [-0.15, 0.15], yaw U[0, 2pi]) and settled; an episode is 50 actions; its error is the
@@ -12,13 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from osf_planner.planner import PushPlanner, position_errors
+from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
+from osf_planner.push_planner import PushPlanner, position_errors
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
-
-TASK_OBJECTS = ("003_cracker_box", "006_mustard_bottle", "010_potted_meat_can")
-EPISODE_ACTIONS = 50
 
 
 def sample_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
@@ -34,7 +32,7 @@ def sample_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
 
 
 @dataclass
-class EpisodeResult:
+class TrialResult:
     errors: np.ndarray       # (T + 1, N) planar distance to goal per object, before each action
     actions: np.ndarray      # (T, 2) executed velocities
     pusher: np.ndarray       # (T + 1, 3)
@@ -51,9 +49,9 @@ class EpisodeResult:
         return float(self.errors[-1].mean())
 
 
-def run_episode(world: World, planner: PushPlanner, goal: np.ndarray,
+def run_trial(world: World, planner: PushPlanner, goal: np.ndarray,
                 actions: int = EPISODE_ACTIONS,
-                on_step: Callable[[int, float], None] | None = None) -> EpisodeResult:
+                on_step: Callable[[int, float], None] | None = None) -> TrialResult:
     """Closed loop on ground-truth state: replan from the world's state before every action."""
     import time
 
@@ -70,5 +68,5 @@ def run_episode(world: World, planner: PushPlanner, goal: np.ndarray,
         if on_step is not None:
             on_step(t + 1, float(position_errors(poses[-1], goal).mean()))
     errors = np.stack([position_errors(p, goal) for p in poses])
-    return EpisodeResult(errors, np.stack(executed), np.stack(pusher), np.stack(poses), goal,
+    return TrialResult(errors, np.stack(executed), np.stack(pusher), np.stack(poses), goal,
                          np.array(secs))

@@ -1,0 +1,1 @@
+"""How the osf-push graph starts and is exercised: push_demo, trials in the simulator."""

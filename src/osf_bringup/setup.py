@@ -1,0 +1,25 @@
+from setuptools import find_packages, setup
+
+package_name = "osf_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="osf-push developers",
+    maintainer_email="dev@osf-push.org",
+    description="How the osf-push graph starts: push_demo and closed-loop trials in the "
+                "simulator.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "push_demo = osf_bringup.nodes.push_demo:main",
+        ],
+    },
+)

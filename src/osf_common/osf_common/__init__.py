@@ -1,0 +1,1 @@
+"""Pieces every osf-push package uses, so none of them lives in the simulator."""

@@ -1,0 +1,77 @@
+"""One main for every node, after ros2/examples: build, spin, and always clean up.
+
+Building the node is the only place a bad parameter or a missing file can end it: such start-up
+errors print a one-line reason and exit 2. Once the node spins, an exception escaping a
+callback is a bug or bad input, never a bad parameter: it is logged with its traceback and the
+node keeps serving (``rclpy.spin`` would instead end the process with it).
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from collections.abc import Callable
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+STARTUP_EXIT_CODE = 2
+
+
+def spin_logging_errors(node: Node, executor: Executor) -> None:
+    """Spin until shutdown; a callback's exception is logged with its traceback, not raised."""
+    while executor.context.ok():
+        try:
+            executor.spin_once(timeout_sec=0.5)
+        except ExternalShutdownException:
+            raise
+        except Exception:  # noqa: BLE001 (a callback's error of any kind must not end the node)
+            node.get_logger().error("a callback raised; the node keeps serving:\n"
+                                    + traceback.format_exc().rstrip())
+
+
+def run_node(name: str, make_node: Callable[[], Node], args=None, *,
+             startup_errors: tuple[type[BaseException], ...] = (ValueError,),
+             executor: Callable[[], Executor] = SingleThreadedExecutor,
+             park_on_interrupt: bool = False) -> None:
+    """Run the node ``make_node()`` builds until Ctrl-C or shutdown.
+
+    ``startup_errors``: what building the node may raise for bad input (rclpy's parameter
+    errors are always among them). The node's ``on_shutdown()``, if it has one, runs before
+    it is destroyed, with the context still up when ``park_on_interrupt`` keeps rclpy's
+    SIGINT handler out (so a robot can be parked after Ctrl-C)."""
+    options = SignalHandlerOptions.NO if park_on_interrupt else SignalHandlerOptions.ALL
+    rclpy.init(args=args, signal_handler_options=options)
+    node = None
+    try:
+        try:
+            node = make_node()
+        except (*startup_errors, ParameterException) as err:
+            print(f"{name}: {err}", flush=True)
+            raise SystemExit(STARTUP_EXIT_CODE) from None
+        runner = executor()
+        runner.add_node(node)
+        spin_logging_errors(node, runner)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            _shut_down(node)
+        rclpy.try_shutdown()
+
+
+def _shut_down(node: Node) -> None:
+    on_shutdown = getattr(node, "on_shutdown", None)
+    try:
+        if on_shutdown is not None:
+            on_shutdown()
+    except KeyboardInterrupt:  # a second Ctrl-C: give up on the clean stop
+        pass
+    except Exception:  # noqa: BLE001
+        print(f"{node.get_name()}: shutting down failed:\n{traceback.format_exc()}",
+              file=sys.stderr, flush=True)
+    finally:
+        node.destroy_node()

@@ -1,0 +1,1 @@
+"""The ViperX 300 6DOF as a pusher: kinematics, IK, joint paths and the pusher driver."""

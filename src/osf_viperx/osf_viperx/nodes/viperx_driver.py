@@ -1,0 +1,214 @@
+"""viperx_driver: /pusher/cmd_vel in, joint trajectories to the vx300s's arm_controller out.
+
+The real-world twin of the pybullet bridge: the same /pusher/cmd_vel in and /pusher/state out
+(the tip, by forward kinematics of /<robot>/joint_states). On the first joint state it moves the
+arm slowly to the sleep pose and on to the ready pose, then takes commands; on shut-down it
+parks the arm in the sleep pose. Bad commands are refused with a logged reason, malformed
+joint states are ignored with a warning, and the node keeps serving; ~/stop halts the arm and
+refuses commands until ~/resume; ~/sleep parks it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+from geometry_msgs.msg import PointStamped, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from osf_common.nodes.parameters import declare_settings
+from osf_common.nodes.runner import run_node
+from osf_common.share import installed_file
+from osf_interfaces import conversions as conv
+from osf_interfaces.calibration_file import CalibrationFileError
+from osf_viperx.joint_trajectory import JointPath
+from osf_viperx.pusher_driver import (
+    ASLEEP,
+    CommandRefused,
+    DriverConfig,
+    DriverError,
+    PusherDriver,
+)
+from osf_viperx.vx300s import JOINT_NAMES, PusherKinematics, PusherTool, load_mount
+
+
+@dataclass(frozen=True)
+class DriverNodeSettings:
+    robot_name: str = "vx300s"
+    mount_file: str = ""            # empty: the installed vx300s_mount.yaml
+    trajectory_topic: str = ""      # empty: /<robot_name>/arm_controller/joint_trajectory
+    joint_states_topic: str = ""    # empty: /<robot_name>/joint_states
+    control_rate: float = 50.0
+    start_on_launch: bool = True
+    sleep_on_shutdown: bool = True
+    tool_offset: tuple[float, float, float] = PusherTool().offset
+
+    def __post_init__(self):
+        if not self.control_rate > 0:
+            raise ValueError(f"control_rate must be positive, got {self.control_rate}")
+
+
+NODE_PARAMETERS = {
+    "robot_name": "Interbotix robot name: the namespace of its arm_controller and joint_states",
+    "mount_file": "robot mount file (calib/README.md); empty = the installed vx300s_mount.yaml",
+    "trajectory_topic": "empty = /<robot_name>/arm_controller/joint_trajectory",
+    "joint_states_topic": "empty = /<robot_name>/joint_states",
+    "control_rate": "Hz of the watchdog and of continuous-mode path updates",
+    "start_on_launch": "on the first joint state, move to sleep and then to the ready pose",
+    "sleep_on_shutdown": "park the arm in the sleep pose when the node is stopped",
+    "tool_offset": "pusher tip in the end-effector frame, m (the pusher runs along the "
+                   "end-effector's x axis)",
+}
+DRIVER_PARAMETERS = {
+    "mode": "action: each command is one action of action_duration, then hold; continuous: "
+            "follow the latest command",
+    "action_duration": "s",
+    "command_timeout": "continuous mode: stop when the last command is older, s",
+    "horizon": "continuous mode: path length sent ahead, s",
+    "waypoint_dt": "s between trajectory points",
+    "max_speed": "pusher speed limit, m/s; faster commands are refused",
+    "max_joint_speed": "rad/s, at most pi",
+    "workspace": "tip box in the table frame, [x_min, x_max, y_min, y_max], m",
+    "push_height": "tip above the table while pushing, m",
+    "approach_height": "tip height of moves to and from pushing, m",
+    "transit_speed": "fastest joint on sleep and ready moves, rad/s",
+    "ready_xy": "where pushing starts, table frame, m",
+    "max_tracking_error": "halt when the tip is this far from the plan, m",
+    "joint_state_timeout": "halt when joint states are older, s",
+}
+
+
+class ViperXDriver(Node):
+    def __init__(self):
+        super().__init__("viperx_driver")
+        s = declare_settings(self, DriverNodeSettings(), NODE_PARAMETERS)
+        self.settings = s = replace(s, mount_file=s.mount_file or installed_file(
+            "osf_viperx", "calib/vx300s_mount.yaml"))
+        config = declare_settings(self, DriverConfig(), DRIVER_PARAMETERS)
+        kinematics = PusherKinematics(load_mount(s.mount_file), PusherTool(offset=s.tool_offset))
+        self.driver = PusherDriver(kinematics, config, log=self._log)
+        self.driver.check_workspace()
+        robot = s.robot_name
+        self.trajectory_pub = self.create_publisher(
+            JointTrajectory, s.trajectory_topic or f"/{robot}/arm_controller/joint_trajectory",
+            10)
+        self.state_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
+        self.create_subscription(JointState, s.joint_states_topic or f"/{robot}/joint_states",
+                                 self._on_joint_state, 10)
+        self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
+        self.create_service(Trigger, "~/stop", self._on_stop)
+        self.create_service(Trigger, "~/resume", self._on_resume)
+        self.create_service(Trigger, "~/sleep", self._on_sleep)
+        self.create_timer(1.0 / s.control_rate, self._on_tick)
+        self._started = False
+        self.get_logger().info(
+            f"{config.mode} driver for {robot} (mount {s.mount_file}), workspace "
+            f"{config.workspace}, waiting for joint states")
+
+    def _log(self, level: str, text: str) -> None:
+        # One call per severity: rclpy refuses one call site logging at several.
+        if level == "error":
+            self.get_logger().error(text)
+        elif level == "warning":
+            self.get_logger().warning(text, throttle_duration_sec=1.0)
+        else:
+            self.get_logger().info(text)
+
+    # --- publishing ------------------------------------------------------------------------
+    def _send(self, path: JointPath | None) -> None:
+        if path is None:
+            return
+        times, positions = path.points_after(time.monotonic(), self.driver.config.waypoint_dt)
+        self.trajectory_pub.publish(conv.arrays_to_joint_trajectory(JOINT_NAMES, times,
+                                                                    positions))
+
+    # --- callbacks -------------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            q = conv.joint_state_to_array(msg, JOINT_NAMES)
+            now = time.monotonic()
+            self._send(self.driver.joint_state(q, now))
+        except (conv.ConversionError, CommandRefused) as err:
+            self.get_logger().warning(f"ignoring joint state: {err}", throttle_duration_sec=2.0)
+            return
+        if not self._started and self.settings.start_on_launch:
+            self._started = True
+            self._try(lambda: self.driver.start(now), "start-up move")
+        self.state_pub.publish(conv.array_to_pusher_state(self.driver.tip(),
+                                                          self.get_clock().now().to_msg()))
+
+    def _on_command(self, msg: TwistStamped) -> None:
+        try:
+            v, not_planar = conv.twist_to_planar_velocity(msg)
+            if not_planar:
+                self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
+                                          "angular components", throttle_duration_sec=5.0)
+            self._send(self.driver.command(v, time.monotonic()))
+        except (conv.ConversionError, CommandRefused) as err:
+            self.get_logger().warning(f"command refused: {err}", throttle_duration_sec=1.0)
+        except DriverError as err:
+            self.get_logger().error(f"command not executed: {err}")
+
+    def _on_tick(self) -> None:
+        try:
+            self._send(self.driver.tick(time.monotonic()))
+        except DriverError as err:
+            self.get_logger().error(f"{err}: halting the arm")
+            self._send(self.driver.stop(time.monotonic()))
+
+    def _try(self, make_path, what: str) -> bool:
+        try:
+            self._send(make_path())
+            return True
+        except DriverError as err:
+            self.get_logger().error(f"{what} refused: {err}")
+            return False
+
+    def _service(self, response: Trigger.Response, make_path, what: str):
+        response.success = self._try(make_path, what)
+        response.message = f"{what}: the arm is {self.driver.state}" if response.success else \
+            f"{what} refused; see the log"
+        return response
+
+    def _on_stop(self, request, response):
+        return self._service(response, lambda: self.driver.stop(time.monotonic()), "stop")
+
+    def _on_resume(self, request, response):
+        return self._service(response, lambda: self.driver.resume(time.monotonic()), "resume")
+
+    def _on_sleep(self, request, response):
+        return self._service(response, lambda: self.driver.sleep(time.monotonic()), "sleep")
+
+    # --- shut-down -------------------------------------------------------------------------
+    def park(self, timeout: float = 30.0) -> None:
+        """Send the arm to the sleep pose and wait (spinning) until it should be there."""
+        if self.driver.measured is None or self.driver.state == ASLEEP:
+            return
+        if not self._try(lambda: self.driver.sleep(time.monotonic()), "shut-down move"):
+            return
+        self.get_logger().info("parking the arm in the sleep pose")
+        deadline = min(self.driver.plan.end, time.monotonic() + timeout)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        while time.monotonic() < deadline and self.context.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.remove_node(self)
+
+
+    def on_shutdown(self) -> None:
+        if self.settings.sleep_on_shutdown and self.context.ok():
+            self.park()
+
+
+def main(args=None):
+    # park_on_interrupt: the context must outlive Ctrl-C so the arm can be parked.
+    run_node("viperx_driver", ViperXDriver, args, park_on_interrupt=True,
+             startup_errors=(CalibrationFileError, DriverError, ValueError, KeyError))
+
+
+if __name__ == "__main__":
+    main()
