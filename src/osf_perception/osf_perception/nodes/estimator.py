@@ -75,13 +75,14 @@ LIGHT_PARAMETERS = {
 class Estimator(Node):
     def __init__(self):
         super().__init__("estimator")
-        self.settings = s = self._read_parameters()
+        self.settings, tracker_settings = self._read_parameters()
+        s = self.settings
         model_dir = Path(s.model_dir or default_cache_dir() / MODEL_FOLDER).expanduser()
         models = [KiloOSF.load(model_dir / model_file(name, s.preset), name)
                   for name in s.objects]
         backgrounds = load_backgrounds(s.background_dir, list(s.cameras)) \
             if s.background_dir else None
-        self.tracker = Tracker(models, self.tracker_settings, backgrounds)
+        self.tracker = Tracker(models, tracker_settings, backgrounds)
         self.latest_views = None
         self.scene_pub = self.create_publisher(SceneState, "/osf/scene", 5)
         self.goal_pub = self.create_publisher(SceneState, "/osf/goal", 5)
@@ -93,7 +94,7 @@ class Estimator(Node):
         self.get_logger().info(f"estimating {', '.join(s.objects)} with {s.preset} models "
                                f"from {model_dir}")
 
-    def _read_parameters(self) -> EstimatorSettings:
+    def _read_parameters(self) -> tuple[EstimatorSettings, TrackerSettings]:
         s = declare_settings(self, EstimatorSettings(), PARAMETERS)
 
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
@@ -107,11 +108,10 @@ class Estimator(Node):
                                      LIGHT_PARAMETERS, prefix="light.")
         refine = declare(self, "refine.enabled", True, "after the initial search, a narrow "
                          "per-object one (ours; false = the appendix's search only)")
-        self.tracker_settings = TrackerSettings(
+        return s, TrackerSettings(
             initial=search("initial", INITIAL_MASKS),
             refine=search("refine", REFINE_MASKS) if refine else None,
             tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed)
-        return s
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
