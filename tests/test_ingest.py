@@ -91,3 +91,18 @@ def test_bundles_pair_views_by_stamp_and_report_a_missing_camera():
     assert short.frames == {} and short.missing == ["cam1", "cam2"]
     with pytest.raises(ValueError, match="unknown camera"):
         b.add(Frame("cam9", 1.0, None))
+
+
+def test_frames_arriving_late_together_still_make_a_whole_bundle():
+    """Frames stamped 10.0 that arrive 3 s late, one after another, are one observation: the
+    wait for missing views counts from the first one's arrival, not from its stamp."""
+    b = ViewBundler(["cam0", "cam1"], tolerance=0.02, timeout=1.0)
+    b.add(Frame("cam0", 10.0, "a0"), now=13.0)
+    assert b.poll(now=13.2) is None              # cam1 may still come, though 3 s after 10.0
+    b.add(Frame("cam1", 10.0, "a1"), now=13.5)
+    whole = b.poll(now=13.5)
+    assert whole is not None and not whole.missing and set(whole.frames) == {"cam0", "cam1"}
+    b.add(Frame("cam0", 11.0, "b0"), now=14.0)
+    assert b.poll(now=14.9) is None
+    late = b.poll(now=15.1)                      # 1 s after it arrived: cam1 is missing
+    assert late is not None and late.missing == ["cam1"] and not late.frames

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.action import ActionClient
 
 from osf_interfaces import conversions as conv
@@ -47,6 +47,8 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
               "-p", "render_width:=64", "-p", "render_height:=48", "-p", "settle_steps:=240",
               "-r", "/sim/ground_truth:=/osf/scene"]
     commands = Commands(node)
+    truth = []
+    node.create_subscription(SceneState, "/osf/scene", truth.append, 10)
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
     client = ActionClient(node, PushToGoal, "/osf/push_to_goal")
     with NodeProcess(bridge, domain_id) as b, NodeProcess(planner_command, domain_id) as p:
@@ -71,10 +73,18 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             assert len(result.final_position_errors) == 3
             assert abs(result.final_position_errors[1]) < 0.05  # objects are where they were
             assert feedback and all(f.mean_position_error > 0 for f in feedback)
-            spin_until(node, lambda: len(commands.received) >= 5, 10, "the stop command")
+            # Lock-step: the world moved exactly the four planned actions, each a push, and
+            # no stop followed (it would have been a fifth action).
+            spin_until(node, lambda: len(truth) and truth[-1].step >= start.step + 4, 10,
+                       "the world's state after the fourth action")
+            commands_then = len(commands.received)
+            quiet = time.monotonic() + 2.0
+            spin_until(node, lambda: time.monotonic() > quiet, 5, "two quiet seconds")
             v = commands.velocities()
+            assert len(commands.received) == commands_then == 4
             assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
-            assert np.any(np.abs(v) > 0) and np.all(v[-1] == 0)  # pushed, then stopped
+            assert np.all(np.linalg.norm(v, axis=1) > 0)
+            assert truth[-1].step == start.step + 4
 
             # Cancelling stops the pusher at once.
             handle = wait_future(node, client.send_goal_async(
@@ -104,20 +114,29 @@ def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
     scene = conv.SceneArrays([box[0]], box[1], np.array([[-0.08, -0.03, -0.105]]),
                              np.array([[0.08, 0.03, 0.105]]), np.ones(1),
                              np.array([-0.15, 0.0, 0.002]), 0)
-    command = planner_command + ["-p", "scene_timeout:=0.5"]
+    pusher_pub = node.create_publisher(PointStamped, "/pusher/state", 10)
+
+    def publish_scene():
+        stamp = node.get_clock().now().to_msg()
+        pusher_pub.publish(conv.array_to_pusher_state(scene.pusher_position, stamp))
+        scene_pub.publish(conv.arrays_to_scene(scene, stamp))
+
+    command = planner_command + ["-p", "scene_timeout:=0.5", "-p", "timing:=continuous"]
     with NodeProcess(command, domain_id) as p:
         try:
             spin_until(node, lambda: goal_pub.get_subscription_count() > 0
-                       and scene_pub.get_subscription_count() > 0, 60.0, "the planner")
+                       and scene_pub.get_subscription_count() > 0
+                       and pusher_pub.get_subscription_count() > 0, 60.0, "the planner")
             bad = conv.SceneArrays(["024_bowl"], box[1], scene.bbox_min, scene.bbox_max,
                                    np.ones(1))
-            scene_pub.publish(conv.arrays_to_scene(scene))
+            publish_scene()
             time.sleep(0.2)
             goal_pub.publish(conv.arrays_to_scene(bad))     # not in the scene: refused
             goal = conv.SceneArrays([box[0]], box[1] + [0.06, 0, 0, 0, 0, 0, 0],
                                     scene.bbox_min, scene.bbox_max, np.ones(1))
             time.sleep(0.3)
-            scene_pub.publish(conv.arrays_to_scene(scene))
+            publish_scene()
+            scene_sent = time.monotonic()
             goal_pub.publish(conv.arrays_to_scene(goal))
             # (The refused goal, and a goal that comes before its scene, send stop commands.)
             def pushes():
@@ -127,7 +146,8 @@ def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
             # No scene follows: within the timeout the pusher is told to stop.
             spin_until(node, lambda: commands.received[-1][0] > pushes()[-1]
                        and np.all(commands.velocities()[-1] == 0), 5, "a stop command")
-            assert commands.received[-1][0] - pushes()[-1] >= 0.4
+            # ... not before the scene is scene_timeout old (planning time does not count).
+            assert commands.received[-1][0] - scene_sent >= 0.45
             v = commands.velocities()
             assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
             assert p.proc.poll() is None

@@ -3,7 +3,7 @@
 <package format="3">
   <name>osf_bringup</name>
   <version>0.1.0</version>
-  <description>How the osf-push graph starts: push_demo and closed-loop trials in the simulator.</description>
+  <description>How the osf-push graph starts: the graph runner and graph files, push_demo, closed-loop trials in the simulator.</description>
   <maintainer email="dev@osf-push.org">osf-push developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -16,6 +16,9 @@
   <exec_depend>osf_sim_bridge</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>osf_perception</exec_depend>
+  <exec_depend>osf_viperx</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

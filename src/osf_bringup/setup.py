@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "osf_bringup"
@@ -9,17 +11,19 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/graphs", glob("graphs/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="osf-push developers",
     maintainer_email="dev@osf-push.org",
-    description="How the osf-push graph starts: push_demo and closed-loop trials in the "
-                "simulator.",
+    description="How the osf-push graph starts: the graph runner and graph files, push_demo, "
+                "closed-loop trials in the simulator.",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "push_demo = osf_bringup.nodes.push_demo:main",
+            "run_graph = osf_bringup.launcher:main",
         ],
     },
 )

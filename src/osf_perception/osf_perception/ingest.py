@@ -136,7 +136,11 @@ class Bundle:
 
 
 class ViewBundler:
-    """Pairs frames of several cameras by stamp."""
+    """Pairs frames of several cameras by stamp.
+
+    A bundle waits ``timeout`` for its missing views from when its first frame *arrived*, not
+    from its stamp: frames that come late all together (a busy machine, large images over DDS)
+    still make a whole bundle instead of timing out one by one."""
 
     def __init__(self, cameras: list[str], tolerance: float = 0.05, timeout: float = 1.0,
                  min_views: int | None = None):
@@ -148,11 +152,15 @@ class ViewBundler:
         if not 1 <= self.min_views <= len(cameras):
             raise ValueError(f"min_views must lie in [1, {len(cameras)}], got {min_views}")
         self._pending: dict[str, list[Frame]] = {c: [] for c in cameras}
+        self._arrived: dict[int, float] = {}   # id(frame) -> when it was added
 
-    def add(self, frame: Frame) -> None:
+    def add(self, frame: Frame, now: float | None = None) -> None:
+        """``now``: when the frame arrived, on the clock ``poll`` is given (default: its
+        stamp, for sources that stamp frames as they capture them)."""
         if frame.camera not in self._pending:
             raise ValueError(f"unknown camera {frame.camera!r}; configured: {self.cameras}")
         self._pending[frame.camera].append(frame)
+        self._arrived[id(frame)] = frame.stamp if now is None else now
 
     def poll(self, now: float) -> Bundle | None:
         """A bundle when one is complete, or timed out with enough views; else None."""
@@ -160,18 +168,22 @@ class ViewBundler:
         if not firsts:
             return None
         ref = min(firsts)
+        first_arrival = min(self._arrived[id(f)] for frames in self._pending.values()
+                            for f in frames if f.stamp == ref)
         chosen = {}
         for cam, frames in self._pending.items():
             near = [f for f in frames if abs(f.stamp - ref) <= self.tolerance]
             if near:
                 chosen[cam] = min(near, key=lambda f: abs(f.stamp - ref))
         complete = len(chosen) == len(self.cameras)
-        timed_out = now - ref > self.timeout
+        timed_out = now - first_arrival > self.timeout
         if not complete and not timed_out:
             return None
         # Frames at or before the bundle's time are used or stale either way.
         for cam in self._pending:
             self._pending[cam] = [f for f in self._pending[cam] if f.stamp > ref + self.tolerance]
+        kept = {id(f) for frames in self._pending.values() for f in frames}
+        self._arrived = {k: t for k, t in self._arrived.items() if k in kept}
         missing = [c for c in self.cameras if c not in chosen]
         if len(chosen) < self.min_views:
             return Bundle(ref, {}, missing)  # too few: reported, not used

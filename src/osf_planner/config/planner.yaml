@@ -18,7 +18,11 @@
     approach_weight: 0.3      # m of cost per m from the pusher to the push spot
     open_loop_iterations: 10
     seed: 0
-    scene_timeout: 1.0        # s without a fresh scene -> stop the pusher
+    timing: lockstep          # the world's: lockstep (simulator) or continuous (real rig)
+    scene_timeout: 1.0        # continuous: s without a fresh scene -> stop the pusher
+    pusher_timeout: 1.0       # continuous: s before a /pusher/state is too old to plan from
+    stamp_tolerance: 0.05     # s: a pusher state this close to a scene's stamp is its
+    resend_after: 3.0         # lockstep: s before an unexecuted command is sent again
     max_speed: 0.45           # m/s, never commanded faster
     episode_actions: 50
     position_tolerance: 0.0   # m; 0 = run all actions

@@ -20,3 +20,4 @@
     robot_name: vx300s
     tool_offset: [0.10, 0.0, 0.0]
     arm_ready_xy: [0.0, 0.15]
+    republish_period: 2.0     # lockstep: s without a command before the state is re-published (same stamp); 0 = never

@@ -1,18 +1,20 @@
-"""push_demo: one simulated closed-loop episode of the node graph, on ground-truth state.
+"""push_demo: one simulated pushing episode of the whole node graph, judged on ground truth.
 
-Starts the pybullet bridge (lock-step) and the planner as separate processes, the bridge's
-/sim/ground_truth remapped onto /osf/scene (perception joins with its own launch), resets the
-episode to a seeded start scene, draws a settled goal scene independently from the same
-distribution, sends the push-to-goal action (50 actions), prints the error at every step and
-writes a top-view PNG: start, goal and final object positions and the pusher's path.
-Uses the cached full dynamics, else the quick ones, training the quick preset when none exist.
+By default it runs the perception graph (``graphs/sim_perception.yaml``): the pybullet bridge
+in lock-step with its cameras at their native 640x480, camera_ingest, the estimator (KiloOSF
+models) and the planner; ``--ground-truth`` runs the planner on the simulator's state instead
+(``graphs/sim_ground_truth.yaml``). It resets a seeded start scene, draws a settled goal scene
+independently from the same distribution, sends the push-to-goal action, and prints after every
+action the true mean position error (from /sim/ground_truth) and how far the estimate is from
+the truth. It writes a top view (outlines of start, goal, end and the estimate's end, and the
+pusher's path) and, with perception, the estimate drawn over one camera at the start and the
+end. Models: the cached full ones, else the quick ones, trained when missing.
 The steps: start the graph, wait for it, run the episode, report.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -24,10 +26,19 @@ from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.action import ActionClient
 from rclpy.node import Node
+from sensor_msgs.msg import Image
 
-from osf_bringup.demo import choose_dynamics, goal_arrangement, top_view
-from osf_bringup.processes import NodeProcesses, executable
+from osf_bringup.demo import (
+    choose_dynamics,
+    choose_kiloosf,
+    goal_arrangement,
+    top_view,
+    write_png,
+)
+from osf_bringup.graph import GraphFile
+from osf_bringup.launcher import GraphStopped, Launcher
 from osf_common.cache import default_cache_dir
+from osf_common.share import installed_file
 from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
@@ -46,66 +57,93 @@ class EpisodeRecord:
     goal_poses: np.ndarray
     result: PushToGoal.Result
     seconds: float
-    last_scene: conv.SceneArrays
+    truth: conv.SceneArrays
+    estimate: conv.SceneArrays | None
     pusher_path: np.ndarray
 
 
-def start_graph(args, names: list[str], model: Path) -> NodeProcesses:
-    """The bridge (lock-step, ground truth as the scene) and the planner, as processes."""
-    commands = {
-        "bridge": [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-                   "-p", "render_width:=64", "-p", "render_height:=48",
-                   "-p", f"objects:={names}", "-r", "/sim/ground_truth:=/osf/scene"],
-        "planner": [executable("osf_planner", "planner"), "--ros-args",
-                    "-p", f"model_path:={model}", "-p", f"seed:={args.seed}"]}
-    env = {**os.environ, "ROS_DOMAIN_ID": str(args.domain_id)}
-    graph = NodeProcesses(commands, Path(args.logs), env)
-    print(f"push_demo: node logs in {graph.logs}/")
-    return graph
+def start_graph(args, names: list[str], model: Path, kiloosf: str | None) -> Launcher:
+    """The rig's graph file with this episode's objects, models and seed."""
+    overrides = {"bridge": {"objects": names},
+                 "planner": {"model_path": str(model), "seed": args.seed}}
+    if kiloosf is not None:
+        overrides["estimator"] = {"objects": names, "preset": kiloosf}
+    graph_file = args.graph or installed_file(
+        "osf_bringup", "graphs/" + ("sim_ground_truth.yaml" if args.ground_truth
+                                    else "sim_perception.yaml"))
+    graph = GraphFile.load(graph_file, overrides)
+    launcher = Launcher(graph, args.logs, env={"ROS_DOMAIN_ID": str(args.domain_id)}).start()
+    print(f"push_demo: {Path(graph_file).name}: {', '.join(n.name for n in graph.nodes)}; "
+          f"node logs in {launcher.logs}/")
+    return launcher
 
 
 class DemoClient(Node):
     """The user's side of the graph: reset the world, send the goal, watch the episode."""
 
-    def __init__(self, graph: NodeProcesses):
+    def __init__(self, graph: Launcher, ground_truth: bool):
         super().__init__("push_demo")
         self.graph = graph
         self.pusher_path: list[tuple[float, float]] = []
-        self.scenes: list[SceneState] = []
+        self.scenes: list[SceneState] = []      # what the planner sees
+        self.truth: list[SceneState] = []       # the simulator's state
+        self.overlays: list[Image] = []
         self.create_subscription(PointStamped, "/pusher/state",
                                  lambda m: self.pusher_path.append((m.point.x, m.point.y)), 100)
         self.create_subscription(SceneState, "/osf/scene", self.scenes.append, 10)
+        truth_topic = "/osf/scene" if ground_truth else "/sim/ground_truth"
+        self.create_subscription(SceneState, truth_topic, self.truth.append, 10)
+        if not ground_truth:
+            self.create_subscription(Image, "/osf/debug/overlay", self.overlays.append, 2)
         self.reset_client = self.create_client(ResetEpisode, "/sim/reset_episode")
         self.action = ActionClient(self, PushToGoal, "/osf/push_to_goal")
 
-    def _check_graph(self, when: str) -> None:
-        dead = self.graph.dead()
-        if dead:
-            raise RuntimeError(f"{', '.join(dead)} stopped {when} (see {self.graph.logs}/)")
+    def _check_graph(self) -> None:
+        for event in self.graph.poll():      # restarts respawned nodes; raises if one is lost
+            print(f"push_demo: {event}", flush=True)
 
-    def wait_for_graph(self, timeout: float = 60.0) -> None:
+    def wait_for_graph(self, timeout: float = 120.0) -> None:
         t_wait = time.monotonic()
         while not (self.reset_client.service_is_ready() and self.action.server_is_ready()):
             rclpy.spin_once(self, timeout_sec=0.1)
-            self._check_graph("while starting")
+            self._check_graph()
             if time.monotonic() - t_wait > timeout:
                 raise RuntimeError(f"the bridge or the planner did not come up "
                                    f"(see {self.graph.logs}/)")
 
-    def reset(self, seed: int, names: list[str]) -> conv.SceneArrays:
+    def reset(self, seed: int, names: list[str]):
+        """The start scene, and the stamp the world published it with."""
         future = self.reset_client.call_async(ResetEpisode.Request(seed=seed, object_names=names))
         rclpy.spin_until_future_complete(self, future, timeout_sec=60)
-        if not future.done():
-            raise RuntimeError("the bridge did not answer the reset")
-        start = conv.scene_to_arrays(future.result().scene)
+        if not future.done() or not future.result().success:
+            raise RuntimeError("the bridge did not reset the episode: "
+                               + (future.result().message if future.done() else "no answer"))
+        scene = future.result().scene
+        start = conv.scene_to_arrays(scene)
         self.pusher_path[:] = [tuple(start.pusher_position[:2])]
-        return start
+        return start, scene.header.stamp
+
+    def wait_for_scene(self, stamp, timeout: float) -> None:
+        """Until the planner's scene of the world's state ``stamp`` has arrived."""
+        deadline = time.monotonic() + timeout
+        while not any(s.header.stamp == stamp for s in self.scenes):
+            rclpy.spin_once(self, timeout_sec=0.1)
+            self._check_graph()
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no scene of the start state within {timeout:.0f} s "
+                                   f"(see {self.graph.logs}/)")
 
     def push_to_goal(self, goal: conv.SceneArrays, actions: int,
                      timeout: float) -> PushToGoal.Result:
         def feedback(msg):
-            print(f"  step {msg.feedback.step:2d}: mean position error "
-                  f"{msg.feedback.mean_position_error:.3f} m", flush=True)
+            line = (f"  step {msg.feedback.step:2d}: planner's error "
+                    f"{msg.feedback.mean_position_error:.3f} m")
+            if self.truth:
+                true = conv.scene_to_arrays(self.truth[-1])
+                idx = [true.names.index(n) for n in goal.names]
+                line += (f", true error "
+                         f"{position_errors(true.poses[idx], goal.poses).mean():.3f} m")
+            print(line, flush=True)
 
         send = self.action.send_goal_async(PushToGoal.Goal(goal=conv.arrays_to_scene(goal),
                                                            max_steps=actions),
@@ -117,7 +155,7 @@ class DemoClient(Node):
         deadline = time.monotonic() + timeout
         while handle.status not in ENDED:
             rclpy.spin_once(self, timeout_sec=0.1)
-            self._check_graph("during the episode")
+            self._check_graph()
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the episode did not end within {timeout} s")
         # The result is a service reply, which DDS can drop while discovery settles: ask again.
@@ -128,49 +166,71 @@ class DemoClient(Node):
                 return result_future.result().result
         raise RuntimeError("the planner never answered the result request")
 
-    def last_scene(self) -> conv.SceneArrays:
-        for _ in range(10):  # the scene after the planner's stop command
+    def settle(self, seconds: float = 0.5) -> None:
+        """Take in what is still on its way (the last scene, overlay, pusher state)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
             rclpy.spin_once(self, timeout_sec=0.05)
-        return conv.scene_to_arrays(self.scenes[-1])
 
 
 def run_episode(client: DemoClient, args, names: list[str],
                 goal_poses: np.ndarray) -> EpisodeRecord:
-    start = client.reset(args.seed, names)
+    start, start_stamp = client.reset(args.seed, names)
     goal = conv.SceneArrays(names, goal_poses, start.bbox_min, start.bbox_max,
                             np.ones(len(names)))
     initial = position_errors(start.poses, goal_poses)
     print(f"push_demo: seed {args.seed}, initial mean error {initial.mean():.3f} m "
           f"({', '.join(f'{n} {e:.3f}' for n, e in zip(names, initial, strict=True))})")
+    if not args.ground_truth:
+        t0 = time.monotonic()
+        client.wait_for_scene(start_stamp, args.timeout)
+        print(f"push_demo: first estimate in {time.monotonic() - t0:.0f} s", flush=True)
+    if client.overlays:
+        write_png(Path(args.estimate_plot.replace("{when}", "start")),
+                  conv.image_to_numpy(client.overlays[-1], "rgb8")[..., ::-1])
     t0 = time.monotonic()
     result = client.push_to_goal(goal, args.actions, args.timeout)
     seconds = time.monotonic() - t0
-    return EpisodeRecord(start, goal_poses, result, seconds, client.last_scene(),
+    client.settle()
+    truth = conv.scene_to_arrays(client.truth[-1])
+    estimate = None if args.ground_truth else conv.scene_to_arrays(client.scenes[-1])
+    if client.overlays:
+        write_png(Path(args.estimate_plot.replace("{when}", "end")),
+                  conv.image_to_numpy(client.overlays[-1], "rgb8")[..., ::-1])
+    return EpisodeRecord(start, goal_poses, result, seconds, truth, estimate,
                          np.array(client.pusher_path))
 
 
 def report(record: EpisodeRecord, names: list[str], plot: Path) -> None:
     initial = position_errors(record.start.poses, record.goal_poses)
-    final = np.asarray(record.result.final_position_errors)
+    truth = record.truth
+    final = truth.poses[[truth.names.index(n) for n in names]]
+    true_final = position_errors(final, record.goal_poses)
     print(f"push_demo: {record.result.steps} actions in {record.seconds:.0f} s; final mean "
-          f"error {final.mean():.3f} m (initial {initial.mean():.3f} m): "
-          f"{record.result.message}")
-    last = record.last_scene
-    final_xy = last.poses[[last.names.index(n) for n in names], :2]
+          f"error {true_final.mean():.3f} m on the simulator's ground truth (initial "
+          f"{initial.mean():.3f} m): {record.result.message}")
+    estimate = None
+    if record.estimate is not None:
+        est = record.estimate
+        estimate = est.poses[[est.names.index(n) for n in names]]
+        print(f"push_demo: the final estimate is {position_errors(estimate, final).mean():.3f}"
+              f" m from the truth")
     print("push_demo: final positions " + ", ".join(
-        f"{n} ({x:.3f}, {y:.3f})" for n, (x, y) in zip(names, final_xy, strict=True)))
-    top_view(plot, names, record.start.poses[:, :2], record.goal_poses[:, :2], final_xy,
-             record.pusher_path)
+        f"{n} ({x:.3f}, {y:.3f})" for n, (x, y) in zip(names, final[:, :2], strict=True)))
+    top_view(plot, names, record.start.poses, record.goal_poses, final, record.pusher_path,
+             record.start.bbox_min, record.start.bbox_max, estimate)
     print(f"push_demo: top view written to {plot}")
 
 
 def run(args) -> int:
     names = list(args.objects)
-    model = choose_dynamics(default_cache_dir())
+    cache = default_cache_dir()
+    model = choose_dynamics(cache)
+    kiloosf = None if args.ground_truth else choose_kiloosf(cache, names)
     goal_poses = goal_arrangement(args.seed, names)
-    with start_graph(args, names, model) as graph:
+    with start_graph(args, names, model, kiloosf) as graph:
         rclpy.init(domain_id=args.domain_id)
-        client = DemoClient(graph)
+        client = DemoClient(graph, args.ground_truth)
         try:
             client.wait_for_graph()
             record = run_episode(client, args, names, goal_poses)
@@ -187,14 +247,19 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--objects", nargs="+", default=list(TASK_OBJECTS))
     p.add_argument("--actions", type=int, default=EPISODE_ACTIONS)
+    p.add_argument("--ground-truth", action="store_true",
+                   help="plan on the simulator's state, without perception")
+    p.add_argument("--graph", help="another graph file of the simulated rig")
     p.add_argument("--plot", default="demo_top_view.png")
+    p.add_argument("--estimate-plot", default="demo_estimate_{when}.png",
+                   help="the estimate over one camera; {when} is start or end")
     p.add_argument("--domain-id", type=int, default=42)
     p.add_argument("--timeout", type=float, default=600.0)
     p.add_argument("--logs", default="push_demo_logs", help="folder for the nodes' logs")
     args = p.parse_args(argv)
     try:
         return run(args)
-    except (RuntimeError, FileNotFoundError, OSError) as err:
+    except (RuntimeError, FileNotFoundError, OSError, GraphStopped, ValueError) as err:
         print(f"push_demo: {err}", file=sys.stderr)
         return 2
 

@@ -174,7 +174,8 @@ class CameraIngest(Node):
                 key not in self.masks[cam] or key not in self.mask_labels[cam]):
             return
         rgb, header = self.images[cam].pop(key)
-        self.bundler.add(Frame(cam, key[0] + key[1] * 1e-9, (rgb, key, header)))
+        self.bundler.add(Frame(cam, key[0] + key[1] * 1e-9, (rgb, key, header)),
+                         now=self.get_clock().now().nanoseconds * 1e-9)
 
     @staticmethod
     def _keep(store: dict, key, value, depth: int = 20) -> None:

@@ -1,11 +1,14 @@
-"""planner: /osf/scene and /osf/goal in, /pusher/cmd_vel out, one command per action.
+"""planner: /osf/scene, /pusher/state and /osf/goal in, /pusher/cmd_vel out.
 
 An episode starts from the push-to-goal action (feedback every step, result with the final
-errors, cancellable) or from a scene on /osf/goal. In closed-loop mode every new scene (a new
-step or stamp) is replanned from by MPPI over the PropNet dynamics; in open-loop mode (the
-paper's real-robot mode) the whole sequence is planned once from the first scene and then
-played, one action per new scene. A scene older than scene_timeout stops the pusher (a zero
-command) until a fresh one arrives; a command is never NaN and never over max_speed.
+errors, cancellable) or from a scene on /osf/goal; ``osf_planner.episode.PushEpisode`` decides
+what to command, and this node only feeds it messages. In closed-loop mode every new scene is
+replanned from by MPPI over the PropNet dynamics; in open-loop mode (the paper's real-robot
+mode) the whole sequence is planned once from the first scene and then played, one action per
+new scene. The pusher's position is the world's (/pusher/state), paired with each scene by
+stamp. ``timing: lockstep`` (the simulator) sends only planned commands; ``continuous`` (the
+real rig) stops the pusher when the scene or the pusher state goes stale. A command is never
+NaN and never over max_speed.
 """
 
 from __future__ import annotations
@@ -13,12 +16,12 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
-from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -31,6 +34,7 @@ from osf_common.task import EPISODE_ACTIONS
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import SceneState
+from osf_planner.episode import EpisodeSettings, PushEpisode, PusherTrack
 from osf_planner.mppi import MPPIConfig, samples_for
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
 from osf_planner.propnet.rotations import rotation_between
@@ -47,7 +51,6 @@ class PlannerSettings:
     samples: int = 0                # 0: the appendix's count for the goal's number of objects
     open_loop_iterations: int = 10
     seed: int = 0
-    scene_timeout: float = 1.0
     max_speed: float = 0.45
     episode_actions: int = EPISODE_ACTIONS
     position_tolerance: float = 0.0
@@ -65,7 +68,6 @@ PARAMETERS = {
     "samples": "MPPI samples; 0 = 800 for 3 objects, else 400",
     "open_loop_iterations": "open loop: MPPI iterations on the first scene",
     "seed": "MPPI seed",
-    "scene_timeout": "seconds without a fresh scene before the pusher is stopped",
     "max_speed": "never command a faster pusher, m/s",
     "episode_actions": "actions per episode when the goal comes on /osf/goal or max_steps is 0",
     "position_tolerance": "stop early when the mean position error is below, m; 0 = never",
@@ -80,28 +82,21 @@ MPPI_PARAMETERS = {
                   "over the samples",
     "iterations": "closed loop: MPPI updates per replan",
 }
+EPISODE_PARAMETERS = {
+    "timing": "lockstep: the world moves one action per command (the simulator); continuous: "
+              "it runs on (the real rig), and stale input stops the pusher",
+    "scene_timeout": "continuous: seconds without a fresh scene before the pusher is stopped",
+    "pusher_timeout": "continuous: a /pusher/state older than this (s) is not planned from",
+    "stamp_tolerance": "a pusher state within this many seconds of a scene's stamp is its",
+    "resend_after": "lockstep: the world still showing the planned-from state this long (s) "
+                    "after a command means it was lost: send it again",
+}
 COST_PARAMETERS = {
     "final_weight": "weight of the horizon's end",
     "orientation_weight": "cost in metres per radian of orientation error",
     "approach_weight": "cost in metres per metre from the pusher to the spot behind the object "
                        "farthest from its goal",
 }
-
-
-@dataclass
-class PushEpisode:
-    """One push-to-goal run: its goal, its budget, and how far it has got."""
-
-    goal: conv.SceneArrays
-    max_steps: int
-    tolerance: float
-    steps: int = 0
-    done: threading.Event = field(default_factory=threading.Event)
-    message: str = ""
-    success: bool = False
-    plan: np.ndarray | None = None        # open loop: the whole sequence
-    last_scene_key: tuple | None = None
-    errors: np.ndarray | None = None
 
 
 class Planner(Node):
@@ -111,14 +106,17 @@ class Planner(Node):
         self._read_parameters()
         self.dynamics = PropNetDynamics.load(self.model_path)
         self.scene: conv.SceneArrays | None = None
+        self.scene_stamp = -math.inf
         self.scene_time = -math.inf
-        self.scene_key = None
+        self.pusher = PusherTrack()
         self.episode: PushEpisode | None = None
+        self.episode_done = threading.Event()
         self._lock = threading.RLock()
-        self._stopped_for_staleness = False
-        self._last_stop = -math.inf
+        self._stale_said = False
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
+                                 callback_group=self._group)
+        self.create_subscription(PointStamped, "/pusher/state", self._on_pusher, 50,
                                  callback_group=self._group)
         self.create_subscription(SceneState, "/osf/goal", self._on_goal_topic, 10,
                                  callback_group=self._group)
@@ -127,22 +125,22 @@ class Planner(Node):
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=self._group)
-        self.get_logger().info(f"{self.mode} planner with {self.model_path}: horizon "
-                               f"{self.mppi.horizon}, samples "
-                               f"{'auto' if self.mppi_samples_auto else self.mppi.samples}")
+        self.get_logger().info(f"{self.settings.mode} planner ({self.timing.timing}) with "
+                               f"{self.model_path}: horizon {self.mppi.horizon}, samples "
+                               f"{'auto' if self.settings.samples == 0 else self.mppi.samples}")
 
     def _read_parameters(self) -> None:
         s = self.settings = declare_settings(self, PlannerSettings(), PARAMETERS)
         self.model_path = (Path(s.model_path) if s.model_path
                            else model_path(default_cache_dir(), s.preset))
-        self.mode, self.seed = s.mode, s.seed
-        self.scene_timeout, self.max_speed = s.scene_timeout, s.max_speed
-        self.episode_actions = s.episode_actions
-        self.open_loop_iterations = s.open_loop_iterations
         self.mppi = declare_settings(self, replace(MPPIConfig(), samples=max(s.samples, 2)),
                                      MPPI_PARAMETERS)
-        self.mppi_samples_auto = s.samples == 0
         self.cost = declare_settings(self, CostConfig(), COST_PARAMETERS)
+        self.timing = declare_settings(self, EpisodeSettings(), EPISODE_PARAMETERS)
+
+    def on_shutdown(self) -> None:
+        if self.context.ok() and self.timing.timing == "continuous":
+            self.stop_pusher()
 
     # --- commands --------------------------------------------------------------------------
     def _publish(self, v) -> None:
@@ -151,136 +149,118 @@ class Planner(Node):
             self.get_logger().error(f"refusing to command a NaN velocity {v.tolist()}: stop")
             v = np.zeros(2)
         speed = float(np.linalg.norm(v))
-        if speed > self.max_speed:
-            v = v * (self.max_speed / speed)
+        if speed > self.settings.max_speed:
+            v = v * (self.settings.max_speed / speed)
         self.cmd_pub.publish(conv.planar_velocity_to_twist(v, self.get_clock().now().to_msg()))
 
     def stop_pusher(self) -> None:
         self._publish(np.zeros(2))
 
-    def on_shutdown(self) -> None:
-        if self.context.ok():
-            self.stop_pusher()
+    def _command(self, v) -> None:
+        """Publish what the episode answered, and note its end."""
+        ep = self.episode
+        if v is not None:
+            self._publish(v)
+        if ep is not None and ep.done and not self.episode_done.is_set():
+            self.episode_done.set()
+            self.get_logger().info(f"episode ended: {ep.message}")
 
-    # --- scenes ----------------------------------------------------------------------------
+    # --- inputs ----------------------------------------------------------------------------
     def _on_scene(self, msg: SceneState) -> None:
         try:
             scene = conv.scene_to_arrays(msg)
         except conv.ConversionError as err:
             self.get_logger().error(f"ignoring scene: {err}", throttle_duration_sec=5.0)
             return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         with self._lock:
-            self.scene, self.scene_time = scene, time.monotonic()
-            self.scene_key = (msg.step, msg.header.stamp.sec, msg.header.stamp.nanosec)
-            self._stopped_for_staleness = False
-            self._advance()
+            now = time.monotonic()
+            self.scene, self.scene_stamp, self.scene_time = scene, stamp, now
+            if self.episode is not None:
+                if self._stale_said:
+                    self._stale_said = False
+                    self.get_logger().info("fresh input again")
+                self._command(self.episode.on_scene(scene, stamp, now))
+
+    def _on_pusher(self, msg: PointStamped) -> None:
+        try:
+            position = conv.pusher_state_to_array(msg)
+        except conv.ConversionError as err:
+            self.get_logger().error(f"ignoring pusher state: {err}", throttle_duration_sec=5.0)
+            return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._lock:
+            now = time.monotonic()
+            self.pusher.add(position, stamp, now)
+            if self.episode is not None:
+                self._command(self.episode.on_pusher(now))
 
     def _watchdog(self) -> None:
-        """Stop the pusher on a stale scene. Never waits for the lock: while a scene is
-        being planned on it is fresh, and a timer callback blocked here would hold one of
-        the executor's threads every period until none is left, after which the executor
-        spins on the ready timer and starves the planning of the GIL."""
+        """Stop the pusher on stale input (continuous timing). Never waits for the lock: while
+        a scene is being planned on it is fresh, and a timer callback blocked here would hold
+        one of the executor's threads every period until none is left, after which the
+        executor spins on the ready timer and starves the planning of the GIL."""
         if not self._lock.acquire(blocking=False):
             return
         try:
-            self._check_staleness()
+            ep = self.episode
+            if ep is None or ep.done:
+                return
+            v = ep.on_tick(time.monotonic())
+            if ep.stale and not self._stale_said:
+                self._stale_said = True
+                self.get_logger().warning(f"no fresh scene or pusher state for "
+                                          f"{self.timing.scene_timeout} s: stopping the pusher")
+            self._command(v)
         finally:
             self._lock.release()
 
-    def _check_staleness(self) -> None:
-        if self.episode is None or self.episode.done.is_set():
-            return
-        now = time.monotonic()
-        if now - self.scene_time > self.scene_timeout:
-            if not self._stopped_for_staleness:
-                self.get_logger().warning(f"no fresh scene for {self.scene_timeout} s: "
-                                          "stopping the pusher")
-                self._stopped_for_staleness = True
-            # Repeated while stale: a lock-step world answers each with a fresh scene,
-            # and one stop may be lost while the topic is still being discovered.
-            if now - self._last_stop >= self.scene_timeout:
-                self._last_stop = now
-                self.stop_pusher()
-
-    def _matched(self, scene: conv.SceneArrays, goal: conv.SceneArrays):
-        """The scene's rows in the goal's object order."""
-        missing = [n for n in goal.names if n not in scene.names]
-        if missing:
-            raise PlanningError(f"the scene lacks the goal's objects {', '.join(missing)}")
-        idx = [scene.names.index(n) for n in goal.names]
-        return scene.poses[idx], scene.bbox_min[idx], scene.bbox_max[idx]
-
-    def _advance(self) -> None:
-        """One step of the episode on a fresh scene: finish, or plan and command."""
-        ep = self.episode
-        if ep is None or ep.done.is_set() or self.scene_key == ep.last_scene_key:
-            return
-        if time.monotonic() - self.scene_time > self.scene_timeout:
-            return
-        ep.last_scene_key = self.scene_key
-        try:
-            poses, lo, hi = self._matched(self.scene, ep.goal)
-            ep.errors = position_errors(poses, ep.goal.poses)
-            if ep.steps >= ep.max_steps or (ep.tolerance > 0 and ep.errors.mean()
-                                            < ep.tolerance):
-                self._finish(True, f"{ep.steps} actions, mean position error "
-                                   f"{ep.errors.mean():.4f} m")
-                return
-            if self.mode == "open_loop":
-                if ep.plan is None:
-                    ep.plan = self._plan_open_loop(poses, lo, hi, ep)
-                v = ep.plan[ep.steps]
-            else:
-                v = self.push_planner.act(poses, self.scene.pusher_position, lo, hi)
-        except (PlanningError, FloatingPointError) as err:
-            self.get_logger().error(f"planning failed: {err}; stopping the pusher")
-            self._finish(False, str(err))
-            return
-        ep.steps += 1
-        self._publish(v)
-
-    def _plan_open_loop(self, poses, lo, hi, ep: PushEpisode) -> np.ndarray:
-        planner = PushPlanner(self.dynamics, replace(self.push_planner.mppi.config,
-                                                     horizon=ep.max_steps), self.cost,
-                              self.seed)
-        planner.set_goal(ep.goal.poses)
-        return planner.plan_sequence(poses, self.scene.pusher_position, lo, hi,
-                                     self.open_loop_iterations)
-
     # --- episodes --------------------------------------------------------------------------
+    def _policy(self, goal: conv.SceneArrays, max_steps: int):
+        config = self.mppi
+        if self.settings.samples == 0:
+            config = replace(config, samples=samples_for(len(goal.names)))
+        planner = PushPlanner(self.dynamics, config, self.cost, self.settings.seed)
+        if self.settings.mode == "closed_loop":
+            planner.set_goal(goal.poses)
+            return lambda poses, pusher, lo, hi, step: planner.act(poses, pusher, lo, hi)
+        planner = PushPlanner(self.dynamics, replace(config, horizon=max_steps), self.cost,
+                              self.settings.seed)
+        planner.set_goal(goal.poses)
+        plan: list[np.ndarray] = []
+
+        def play(poses, pusher, lo, hi, step):
+            if not plan:
+                plan.extend(planner.plan_sequence(poses, pusher, lo, hi,
+                                                  self.settings.open_loop_iterations))
+            return plan[step]
+        return play
+
     def start_episode(self, goal: conv.SceneArrays, max_steps: int,
                       tolerance: float) -> PushEpisode:
         with self._lock:
-            if self.episode is not None and not self.episode.done.is_set():
-                self._finish(False, "replaced by a new goal")
-            config = self.mppi
-            if self.mppi_samples_auto:
-                config = replace(config, samples=samples_for(len(goal.names)))
-            self.push_planner = PushPlanner(self.dynamics, config, self.cost, self.seed)
-            self.push_planner.set_goal(goal.poses)
-            self.episode = PushEpisode(goal, max_steps or self.episode_actions, tolerance)
+            if self.episode is not None and not self.episode.done:
+                self._command(self.episode.finish(False, "replaced by a new goal"))
+            max_steps = max_steps or self.settings.episode_actions
+            self.episode = PushEpisode(goal, max_steps, tolerance, self._policy(goal, max_steps),
+                                       self.pusher, self.timing)
+            self.episode_done = threading.Event()
             self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
-                                   f"{self.episode.max_steps} actions")
-            if time.monotonic() - self.scene_time > self.scene_timeout:
-                self.stop_pusher()  # a lock-step world answers a command with a fresh scene
-            else:
-                self._advance()
+                                   f"{max_steps} actions")
+            now = time.monotonic()
+            # The world has not moved since the last scene in lock-step, so it is planned from
+            # at once; in continuous timing only while it is fresh.
+            if self.scene is not None and (self.timing.timing == "lockstep" or
+                                           now - self.scene_time <= self.timing.scene_timeout):
+                self._command(self.episode.on_scene(self.scene, self.scene_stamp, now))
             return self.episode
-
-    def _finish(self, success: bool, message: str) -> None:
-        ep = self.episode
-        if ep is None or ep.done.is_set():
-            return
-        ep.success, ep.message = success, message
-        ep.done.set()
-        self.stop_pusher()
-        self.get_logger().info(f"episode ended: {message}")
 
     def _on_goal_topic(self, msg: SceneState) -> None:
         try:
             goal = conv.scene_to_arrays(msg)
-            self.start_episode(goal, self.episode_actions, self.settings.position_tolerance)
-        except (conv.ConversionError, PlanningError) as err:
+            self.start_episode(goal, self.settings.episode_actions,
+                               self.settings.position_tolerance)
+        except (conv.ConversionError, PlanningError, ValueError) as err:
             self.get_logger().error(f"ignoring goal: {err}")
 
     def _execute(self, handle):
@@ -288,14 +268,16 @@ class Planner(Node):
             goal = conv.scene_to_arrays(handle.request.goal)
             ep = self.start_episode(goal, int(handle.request.max_steps),
                                     float(handle.request.position_tolerance))
-        except (conv.ConversionError, PlanningError) as err:
+            done = self.episode_done
+        except (conv.ConversionError, PlanningError, ValueError) as err:
             handle.abort()
             return PushToGoal.Result(success=False, message=str(err))
         reported = -1
-        while not ep.done.wait(0.05):
+        while not done.wait(0.05):
             if handle.is_cancel_requested:
                 with self._lock:
-                    self._finish(False, "cancelled")
+                    self._command(ep.finish(False, "cancelled"))
+                    self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
                 handle.canceled()
                 return self._result(ep)
             if ep.steps != reported and ep.errors is not None:
@@ -311,15 +293,14 @@ class Planner(Node):
     def _result(self, ep: PushEpisode) -> PushToGoal.Result:
         result = PushToGoal.Result(success=ep.success, message=ep.message, steps=ep.steps,
                                    object_names=list(ep.goal.names))
-        if self.scene is not None:
-            try:
-                poses, _, _ = self._matched(self.scene, ep.goal)
-                result.final_position_errors = position_errors(poses, ep.goal.poses).tolist()
-                rot = rotation_between(torch.as_tensor(poses[:, 3:]),
-                                       torch.as_tensor(ep.goal.poses[:, 3:]))
-                result.final_orientation_errors = torch.linalg.norm(rot, dim=-1).tolist()
-            except PlanningError:
-                pass
+        scene = self.scene
+        if scene is not None and all(n in scene.names for n in ep.goal.names):
+            idx = [scene.names.index(n) for n in ep.goal.names]
+            poses = scene.poses[idx]
+            result.final_position_errors = position_errors(poses, ep.goal.poses).tolist()
+            rot = rotation_between(torch.as_tensor(poses[:, 3:]),
+                                   torch.as_tensor(ep.goal.poses[:, 3:]))
+            result.final_orientation_errors = torch.linalg.norm(rot, dim=-1).tolist()
         return result
 
 

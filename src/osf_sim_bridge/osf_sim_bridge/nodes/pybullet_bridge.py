@@ -2,6 +2,9 @@
 
 Lock-step mode (default): every /pusher/cmd_vel executes one action (50/240 s), then the bridge
 publishes what the cameras see, the ground truth and the pusher state, all with one stamp.
+While no command comes it re-publishes that state, with the same stamp, every republish_period:
+a lost observation comes again, and the planner, seeing the world still at the state it
+commanded from, knows its command was lost.
 Continuous mode: commands are followed in real time; a command older than command_timeout stops
 the pusher, and cameras publish at publish_rate. Bad commands are refused or clamped with a
 warning; the node keeps serving.
@@ -64,6 +67,7 @@ class BridgeSettings:
     robot_name: str = "vx300s"
     tool_offset: tuple[float, float, float] = PusherTool().offset
     arm_ready_xy: tuple[float, float] = (0.0, 0.15)
+    republish_period: float = 2.0   # lock-step: s without a command before re-publishing; 0: off
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -75,6 +79,8 @@ class BridgeSettings:
         for name in ("max_speed", "command_timeout", "control_rate", "publish_rate"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.republish_period < 0:
+            raise ValueError(f"republish_period must be >= 0, got {self.republish_period}")
         if (self.render_width == 0) != (self.render_height == 0) or min(
                 self.render_width, self.render_height) < 0:
             raise ValueError("render_width and render_height are both 0 (native) or both > 0")
@@ -104,6 +110,8 @@ PARAMETERS = {
     "tool_offset": "pusher vx300s: tip in the end-effector frame, m",
     "arm_ready_xy": "pusher vx300s: where the driver brings the pusher down (objects are "
                     "placed clear of it), m",
+    "republish_period": "lockstep: re-publish the current state (same stamp) after this many "
+                        "seconds without a command; 0 = never",
 }
 
 
@@ -148,9 +156,13 @@ class PyBulletBridge(Node):
         self._command = np.zeros(2)
         self._command_time = -math.inf
         self._last_tick = time.monotonic()
+        self._stamp = None          # of the state last published
+        self._published = -math.inf
         if s.mode == "continuous":
             self.create_timer(1.0 / s.control_rate, self._on_control_tick)
             self.create_timer(1.0 / s.publish_rate, self._publish_observation)
+        elif s.republish_period > 0:
+            self.create_timer(min(0.25, s.republish_period / 4), self._republish_if_idle)
 
         self.rig.reset(s.seed, list(s.objects))
         self.get_logger().info(
@@ -219,8 +231,14 @@ class PyBulletBridge(Node):
                 JOINT_NAMES, *world.arm_joint_state(), self.get_clock().now().to_msg()))
 
     # --- publishing ------------------------------------------------------------------------
-    def _publish_observation(self):
-        stamp = self.get_clock().now().to_msg()
+    def _republish_if_idle(self) -> None:
+        if time.monotonic() - self._published >= self.settings.republish_period:
+            self._publish_observation(self._stamp)
+
+    def _publish_observation(self, stamp=None):
+        """Everything the world shows now, stamped ``stamp`` (default: now)."""
+        stamp = stamp or self.get_clock().now().to_msg()
+        self._stamp, self._published = stamp, time.monotonic()
         state = self.rig.state()
         labels = list(state.names)
         for cam, render in self.rig.observe():

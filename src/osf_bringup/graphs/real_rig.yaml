@@ -1,0 +1,34 @@
+# The real rig: three USB cameras through OpenCV, masks by background subtraction against
+# empty-table captures, the calibrator's /osf/calibration, the estimator, the planner in
+# continuous timing and the ViperX 300 driver. Set the devices, the capture folder and the
+# models for your rig (or override: run_graph real_rig.yaml camera_ingest.background_dir:=...).
+nodes:
+  calibrator:
+    package: osf_perception
+    executable: calibrator
+    params_files: [package://osf_perception/config/calibrator.yaml]
+  camera_ingest:
+    package: osf_perception
+    executable: camera_ingest
+    params_files: [package://osf_perception/config/camera_ingest.yaml]
+    parameters:
+      source: opencv
+      opencv_sources: ["0", "2", "4"]          # /dev/video0, 2, 4
+      mask_source: background
+      background_dir: calib/backgrounds        # <camera>.png captures of the empty table
+  estimator:
+    package: osf_perception
+    executable: estimator
+    params_files: [package://osf_perception/config/estimator.yaml]
+    parameters: {preset: full, background_dir: calib/backgrounds}
+    respawn: true
+  planner:
+    package: osf_planner
+    executable: planner
+    params_files: [package://osf_planner/config/planner.yaml]
+    parameters: {timing: continuous}
+  viperx_driver:
+    package: osf_viperx
+    executable: viperx_driver
+    params_files: [package://osf_viperx/config/viperx_driver.yaml]
+    parameters: {mode: continuous}

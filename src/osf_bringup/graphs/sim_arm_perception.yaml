@@ -1,0 +1,30 @@
+# The simulated ViperX 300 as the pusher, with perception: the bridge plays the arm's
+# ros2_control (continuous timing), viperx_driver turns the planner's velocities into joint
+# trajectories, as on the real rig.
+# run_graph share/osf_bringup/graphs/sim_arm_perception.yaml
+nodes:
+  bridge:
+    package: osf_sim_bridge
+    executable: pybullet_bridge
+    params_files: [package://osf_sim_bridge/config/pybullet_bridge.yaml]
+    parameters: {pusher: vx300s, mode: continuous}
+  viperx_driver:
+    package: osf_viperx
+    executable: viperx_driver
+    params_files: [package://osf_viperx/config/viperx_driver.yaml]
+    parameters: {mode: continuous}
+  camera_ingest:
+    package: osf_perception
+    executable: camera_ingest
+    params_files: [package://osf_perception/config/camera_ingest.yaml]
+    parameters: {calibration_file: "package://osf_sim_bridge/calib/sim_default.yaml"}
+  estimator:
+    package: osf_perception
+    executable: estimator
+    params_files: [package://osf_perception/config/estimator.yaml]
+    respawn: true
+  planner:
+    package: osf_planner
+    executable: planner
+    params_files: [package://osf_planner/config/planner.yaml]
+    parameters: {timing: continuous}

@@ -1,0 +1,205 @@
+"""The push-to-goal episode as a state machine, without ROS: the planner node feeds it scenes,
+pusher states and the clock, and publishes the commands it answers with.
+
+Two world timings. In lock-step (the simulator's default) the world moves only when commanded,
+one action per command, and answers each with a fresh observation: every command sent is one
+the planner planned, never a stop for a slow estimator (a stop would be one more action), and a
+scene is planned from only if it shows a newer world state than the last one planned from. If
+the world's pusher state still carries the planned-from stamp long after the command
+(``resend_after``), the world never executed it: the command was lost and is sent again (a
+scene is no evidence either way, since a slow estimator may still be working through older
+observations). The world re-publishes its state while idle, so a lost observation comes back.
+In continuous mode (the real rig) the world runs on: a scene or pusher state older than its
+timeout stops the pusher until fresh ones arrive.
+
+Scene and pusher state come from different nodes (the estimator, the world). A scene is paired
+with the pusher state of the same stamp (within ``stamp_tolerance``): in lock-step the world
+stamps both alike, and the episode waits for the matching pusher state; in continuous mode,
+where the pusher has moved on since the images, the latest fresh pusher state is used, since
+the command starts from where the pusher is now.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from osf_interfaces.arrays import SceneArrays
+from osf_planner.push_planner import PlanningError, position_errors
+
+TIMINGS = ("lockstep", "continuous")
+STOP = np.zeros(2)
+
+# policy(poses, pusher, bbox_min, bbox_max, step) -> (vx, vy), m/s
+Policy = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    timing: str = "lockstep"
+    scene_timeout: float = 1.0      # continuous: no fresh scene this long stops the pusher, s
+    pusher_timeout: float = 1.0     # a pusher state older than this is not used, s
+    stamp_tolerance: float = 0.05   # a pusher state this close to a scene's stamp is its, s
+    resend_after: float = 3.0       # lock-step: the same state this long after a command, s
+
+    def __post_init__(self):
+        if self.timing not in TIMINGS:
+            raise ValueError(f"timing must be one of {TIMINGS}, got {self.timing!r}")
+        for name in ("scene_timeout", "pusher_timeout", "stamp_tolerance", "resend_after"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+class PusherTrack:
+    """The pusher's recent positions as the world reports them: (stamp, received, xyz)."""
+
+    def __init__(self, depth: int = 200):
+        self._states: deque[tuple[float, float, np.ndarray]] = deque(maxlen=depth)
+
+    def add(self, position, stamp: float, now: float) -> None:
+        p = np.asarray(position, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(p)):
+            raise ValueError(f"pusher position holds NaN or inf: {p.tolist()}")
+        self._states.append((float(stamp), float(now), p))
+
+    def at(self, stamp: float, tolerance: float) -> np.ndarray | None:
+        """The state stamped closest to ``stamp``, if within ``tolerance``."""
+        best = min(self._states, key=lambda s: abs(s[0] - stamp), default=None)
+        return None if best is None or abs(best[0] - stamp) > tolerance else best[2]
+
+    def newest_stamp(self) -> float:
+        return self._states[-1][0] if self._states else -np.inf
+
+    def latest(self, now: float, timeout: float) -> np.ndarray | None:
+        """The newest state, if received within ``timeout``."""
+        if not self._states or now - self._states[-1][1] > timeout:
+            return None
+        return self._states[-1][2]
+
+
+class PushEpisode:
+    """One push-to-goal run: feed it ``on_scene``, ``on_pusher`` and ``on_tick``; each returns
+    the command to publish now (or None). ``done`` once finished; ``success``, ``message``,
+    ``steps`` and ``errors`` (per object, on the latest scene) say how it went."""
+
+    def __init__(self, goal: SceneArrays, max_steps: int, tolerance: float, policy: Policy,
+                 pusher: PusherTrack, settings: EpisodeSettings | None = None):
+        if max_steps < 1:
+            raise ValueError(f"an episode needs at least one action, got max_steps={max_steps}")
+        self.goal, self.max_steps, self.tolerance = goal, max_steps, tolerance
+        self.policy, self.pusher = policy, pusher
+        self.settings = settings or EpisodeSettings()
+        self.steps = 0
+        self.resent = 0
+        self.done = False
+        self.success = False
+        self.message = ""
+        self.errors: np.ndarray | None = None
+        self.stale = False                  # continuous: stopped for want of fresh input
+        self._planned_stamp: float | None = None
+        self._command: tuple[np.ndarray, float] | None = None   # last planned, when sent
+        self._pending: tuple[SceneArrays, float] | None = None  # waiting for its pusher state
+        self._scene_seen = -np.inf                              # when a scene last arrived
+        self._last_stop = -np.inf
+
+    @property
+    def lockstep(self) -> bool:
+        return self.settings.timing == "lockstep"
+
+    # --- inputs ------------------------------------------------------------------------------
+    def on_scene(self, scene: SceneArrays, stamp: float, now: float) -> np.ndarray | None:
+        if self.done:
+            return None
+        self._scene_seen = now
+        if self._planned_stamp is not None:
+            if stamp < self._planned_stamp - 1e-9:
+                return None                  # an older state than one already planned from
+            if abs(stamp - self._planned_stamp) <= 1e-9:
+                return None                  # the state already planned from
+        self._pending = (scene, stamp)
+        return self._try_step(now)
+
+    def on_pusher(self, now: float) -> np.ndarray | None:
+        """After the node added a pusher state to the track: a waiting scene may now go."""
+        return None if self.done or self._pending is None else self._try_step(now)
+
+    def on_tick(self, now: float) -> np.ndarray | None:
+        """Continuous mode: stop the pusher while the scene is stale (repeated each
+        scene_timeout, in case one stop is lost). Lock-step: only a lost command, again."""
+        if self.done:
+            return None
+        if self.lockstep:
+            return self._resend(now)
+        if now - self._scene_seen <= self.settings.scene_timeout:
+            return None
+        self.stale = True
+        if now - self._last_stop < self.settings.scene_timeout:
+            return None
+        self._last_stop = now
+        return STOP
+
+    def finish(self, success: bool, message: str) -> np.ndarray | None:
+        """End the episode; the command that ends it (continuous: stop; lock-step: none, the
+        world already waits)."""
+        if self.done:
+            return None
+        self.done, self.success, self.message = True, success, message
+        return None if self.lockstep else STOP
+
+    # --- stepping ----------------------------------------------------------------------------
+    def _pusher_for(self, stamp: float, now: float) -> np.ndarray | None:
+        s = self.settings
+        matched = self.pusher.at(stamp, s.stamp_tolerance)
+        if matched is not None or self.lockstep:
+            return matched
+        return self.pusher.latest(now, s.pusher_timeout)
+
+    def _try_step(self, now: float) -> np.ndarray | None:
+        scene, stamp = self._pending
+        pusher = self._pusher_for(stamp, now)
+        if pusher is None:
+            if self.lockstep:
+                return None                  # its pusher state is on its way
+            self.stale = True                # continuous: no fresh pusher state
+            return STOP
+        self._pending = None
+        self.stale = False
+        return self._step(scene, stamp, pusher, now)
+
+    def _matched(self, scene: SceneArrays):
+        missing = [n for n in self.goal.names if n not in scene.names]
+        if missing:
+            raise PlanningError(f"the scene lacks the goal's objects {', '.join(missing)}")
+        idx = [scene.names.index(n) for n in self.goal.names]
+        return scene.poses[idx], scene.bbox_min[idx], scene.bbox_max[idx]
+
+    def _step(self, scene, stamp, pusher, now) -> np.ndarray | None:
+        try:
+            poses, lo, hi = self._matched(scene)
+            self.errors = position_errors(poses, self.goal.poses)
+            if self.steps >= self.max_steps or (self.tolerance > 0
+                                                and self.errors.mean() < self.tolerance):
+                return self.finish(True, f"{self.steps} actions, mean position error "
+                                         f"{self.errors.mean():.4f} m")
+            v = np.asarray(self.policy(poses, pusher, lo, hi, self.steps), dtype=np.float64)
+        except (PlanningError, FloatingPointError) as err:
+            return self.finish(False, f"planning failed: {err}")
+        self.steps += 1
+        self._planned_stamp = stamp
+        self._command = (v, now)
+        return v
+
+    def _resend(self, now: float) -> np.ndarray | None:
+        if self._command is None:
+            return None
+        v, sent = self._command
+        if now - sent < self.settings.resend_after:
+            return None
+        if self.pusher.newest_stamp() > self._planned_stamp + self.settings.stamp_tolerance:
+            return None                      # the world has moved on: it got the command
+        self._command = (v, now)
+        self.resent += 1
+        return v

@@ -1,0 +1,129 @@
+"""Graph files and the graph runner (our ``ros2 launch``): parsing, command lines, log files,
+a dead required node stopping the graph with its name, respawn."""
+
+import time
+
+import pytest
+import yaml
+
+from osf_bringup.graph import GraphError, GraphFile, parse_overrides
+from osf_bringup.launcher import GraphStopped, Launcher
+from osf_bringup.launcher import main as run_graph
+
+from ros_harness import INSTALL, REPO, next_domain_id
+
+GRAPHS = REPO / "src" / "osf_bringup" / "graphs"
+
+
+def write_graph(tmp_path, nodes, name="graph.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump({"nodes": nodes}))
+    return path
+
+
+def calibrator(**fields):
+    """A light node to run: the calibrator starts without any file."""
+    return {"package": "osf_perception", "executable": "calibrator", **fields}
+
+
+def wait_for(predicate, timeout, what, launcher=None):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if launcher is not None:
+            launcher.poll()
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def test_the_shipped_graph_files_load_and_name_installed_nodes():
+    for path in sorted(GRAPHS.glob("*.yaml")):
+        graph = GraphFile.load(path)
+        for node in graph.nodes:
+            exe = INSTALL / node.package / "lib" / node.package / node.executable
+            assert exe.is_file(), f"{path.name}: {node.name} runs {exe}, which is not installed"
+            for params in node.params_files:
+                assert yaml.safe_load(open(params)), params
+    names = {p.stem for p in GRAPHS.glob("*.yaml")}
+    assert {"sim_perception", "sim_ground_truth", "sim_arm_perception", "real_rig"} <= names
+
+
+def test_a_node_becomes_its_command_line(tmp_path):
+    (tmp_path / "extra.yaml").write_text("/calibrator:\n  ros__parameters: {seed: 3}\n")
+    path = write_graph(tmp_path, {"cal": calibrator(
+        params_files=["extra.yaml", "package://osf_perception/config/calibrator.yaml"],
+        parameters={"cameras": ["a", "b"], "threads": 1, "output_file": "package://"
+                    "osf_sim_bridge/calib/sim_default.yaml"},
+        remaps={"/osf/calibration": "/rig/calibration"})})
+    graph = GraphFile.load(path, parse_overrides(["cal.seed:=7"]))
+    args = graph.node("cal").arguments()
+    assert args[:3] == ["--ros-args", "--params-file", str(tmp_path / "extra.yaml")]
+    assert args[4].endswith("share/osf_perception/config/calibrator.yaml")
+    assert "cameras:=[a, b]" in args and "threads:=1" in args and "seed:=7" in args
+    output = [a for a in args if a.startswith("output_file:=")][0]
+    assert output.endswith("share/osf_sim_bridge/calib/sim_default.yaml")
+    assert args[-2:] == ["-r", "/osf/calibration:=/rig/calibration"]
+
+
+@pytest.mark.parametrize("nodes, why", [
+    ({}, "needs a 'nodes' mapping"),
+    ({"a": {"package": "osf_perception"}}, "node 'a' needs a executable"),
+    ({"a": calibrator(speed=3)}, "unknown fields \\['speed'\\]"),
+    ({"a": calibrator(params_files=["missing.yaml"])}, "parameter file missing.yaml"),
+    ({"a": calibrator(params_files=["package://no_such_package/x.yaml"])},
+     "package 'no_such_package' is not installed"),
+    ({"a": calibrator(respawn_delay=-1)}, "respawn_delay must be a number >= 0"),
+])
+def test_bad_graph_files_are_refused_with_the_reason(tmp_path, nodes, why):
+    with pytest.raises(GraphError, match=why):
+        GraphFile.load(write_graph(tmp_path, nodes))
+
+
+def test_bad_overrides_are_refused(tmp_path):
+    path = write_graph(tmp_path, {"a": calibrator()})
+    with pytest.raises(GraphError, match="does not have: \\['b'\\]"):
+        GraphFile.load(path, {"b": {"seed": 1}})
+    with pytest.raises(GraphError, match="node.parameter:=value"):
+        parse_overrides(["seed:=1"])
+    with pytest.raises(GraphError, match="does not exist"):
+        GraphFile.load(tmp_path / "nope.yaml")
+
+
+def test_nodes_run_with_their_logs_and_a_dead_required_node_stops_the_graph(tmp_path):
+    path = write_graph(tmp_path, {
+        "good": calibrator(),
+        "bad": calibrator(parameters={"route": "teleport"}),   # refused at start: exit 2
+    })
+    launcher = Launcher(GraphFile.load(path), tmp_path / "logs",
+                        env={"ROS_DOMAIN_ID": str(next_domain_id())}).start()
+    try:
+        with pytest.raises(GraphStopped, match="required node bad ended with exit code 2; "
+                                                "its log: .*bad.log"):
+            wait_for(lambda: False, 60, "the bad node's end", launcher)
+    finally:
+        codes = launcher.stop()
+    assert codes["bad"] == 2 and codes["good"] == 0
+    assert "route must be one of" in (tmp_path / "logs" / "bad.log").read_text()
+    assert "no calibration published yet" in (tmp_path / "logs" / "good.log").read_text()
+
+
+def test_a_respawned_node_is_started_again(tmp_path):
+    path = write_graph(tmp_path, {"flaky": calibrator(parameters={"route": "teleport"},
+                                                      respawn=True, respawn_delay=0.2)})
+    launcher = Launcher(GraphFile.load(path), tmp_path / "logs",
+                        env={"ROS_DOMAIN_ID": str(next_domain_id())}).start()
+    try:
+        wait_for(lambda: launcher.running["flaky"].starts >= 3, 90, "two restarts", launcher)
+    finally:
+        launcher.stop()
+    log = (tmp_path / "logs" / "flaky.log").read_text()
+    assert "--- restart 1 ---" in log and "--- restart 2 ---" in log
+
+
+def test_run_graph_says_which_node_died_and_exits_non_zero(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(next_domain_id()))
+    path = write_graph(tmp_path, {"bad": calibrator(parameters={"route": "teleport"})})
+    assert run_graph([str(path), "--logs", str(tmp_path / "logs"), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "required node bad ended with exit code 2" in err
+    assert run_graph([str(tmp_path / "missing.yaml")]) == 2

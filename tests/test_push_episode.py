@@ -1,0 +1,158 @@
+"""The push-to-goal episode without ROS: which commands it sends, when, and from which pusher
+position, in lock-step and continuous timing, driven by a fake clock."""
+
+import numpy as np
+import pytest
+
+from osf_interfaces.arrays import SceneArrays
+from osf_planner.episode import STOP, EpisodeSettings, PushEpisode, PusherTrack
+from osf_planner.push_planner import PlanningError
+
+NAMES = ["a", "b"]
+
+
+def scene(x: float, names=NAMES) -> SceneArrays:
+    poses = np.array([[x, 0.0, 0.02, 0, 0, 0, 1], [x, 0.1, 0.02, 0, 0, 0, 1]])[:len(names)]
+    return SceneArrays(list(names), poses, -0.01 * np.ones((len(names), 3)),
+                       0.01 * np.ones((len(names), 3)), np.ones(len(names)))
+
+
+GOAL = scene(0.2)
+
+
+class Recorder:
+    """A policy that remembers what it was given and answers +x at 0.1 m/s."""
+
+    def __init__(self, error: Exception | None = None):
+        self.calls = []
+        self.error = error
+
+    def __call__(self, poses, pusher, lo, hi, step):
+        if self.error is not None:
+            raise self.error
+        self.calls.append((poses.copy(), np.array(pusher), step))
+        return np.array([0.1, 0.0])
+
+
+def episode(timing="lockstep", max_steps=10, policy=None, **settings):
+    track = PusherTrack()
+    policy = policy or Recorder()
+    ep = PushEpisode(GOAL, max_steps, 0.0, policy, track,
+                     EpisodeSettings(timing=timing, **settings))
+    return ep, track, policy
+
+
+def test_lockstep_pairs_the_scene_with_the_pusher_state_of_its_stamp():
+    ep, track, policy = episode()
+    track.add([0.0, -0.1, 0.01], stamp=1.0, now=1.0)
+    track.add([0.5, 0.5, 0.01], stamp=2.0, now=2.0)     # a later state: not the scene's
+    v = ep.on_scene(scene(0.0), stamp=1.0, now=2.1)
+    np.testing.assert_array_equal(v, [0.1, 0.0])
+    np.testing.assert_array_equal(policy.calls[0][1], [0.0, -0.1, 0.01])
+    assert ep.steps == 1
+
+
+def test_lockstep_waits_for_a_late_pusher_state_then_plans():
+    ep, track, policy = episode()
+    assert ep.on_scene(scene(0.0), stamp=3.0, now=3.0) is None   # no pusher state of 3.0 yet
+    assert ep.on_pusher(now=3.1) is None                          # still none
+    track.add([0.01, 0.02, 0.01], stamp=3.0, now=3.2)
+    v = ep.on_pusher(now=3.2)
+    assert v is not None and ep.steps == 1
+    np.testing.assert_array_equal(policy.calls[0][1], [0.01, 0.02, 0.01])
+
+
+def test_lockstep_sends_only_planned_commands_and_resends_a_lost_one():
+    ep, track, _ = episode(resend_after=3.0)
+    track.add([0.0, 0.0, 0.01], stamp=1.0, now=1.0)
+    assert ep.on_scene(scene(0.0), 1.0, now=1.0) is not None
+    # The world re-publishes the state planned from (its pusher state too): nothing is sent.
+    track.add([0.0, 0.0, 0.01], stamp=1.0, now=2.0)
+    assert ep.on_scene(scene(0.0), 1.0, now=2.0) is None
+    assert all(ep.on_tick(now) is None for now in np.arange(1.0, 3.9, 0.1))
+    # Past resend_after the world still shows that state: the command was lost; it goes
+    # again, not as a new step, and not again before another resend_after.
+    again = ep.on_tick(4.1)
+    np.testing.assert_array_equal(again, [0.1, 0.0])
+    assert (ep.steps, ep.resent) == (1, 1)
+    assert ep.on_tick(5.0) is None
+    # The world executes it: a newer pusher state. From then on no resend, however long the
+    # scene takes (a slow estimator) ...
+    track.add([0.02, 0.0, 0.01], stamp=5.0, now=5.0)
+    assert all(ep.on_tick(now) is None for now in np.arange(5.0, 30.0, 0.1))
+    # ... even when an old observation of the planned-from state comes through late.
+    assert ep.on_scene(scene(0.0), 1.0, now=30.0) is None
+    # A scene older than the one planned from is ignored; the newer one is the next step.
+    assert ep.on_scene(scene(0.0), 0.5, now=30.1) is None
+    assert ep.on_scene(scene(0.01), 5.0, now=30.2) is not None and ep.steps == 2
+
+
+def test_a_slow_estimator_never_adds_world_actions_in_lockstep():
+    """A lock-step world, an estimator slower than scene_timeout: every action the world
+    executes is one the episode planned."""
+    ep, track, _ = episode(max_steps=8, scene_timeout=1.0)
+    now, x, stamp, world_actions = 0.0, 0.0, 0.0, 0
+    track.add([x - 0.05, 0.0, 0.01], stamp, now)
+    pending = [(now + 2.5, scene(x), stamp)]      # each scene takes 2.5 s to estimate
+    while not ep.done and now < 100:
+        now += 0.1
+        commands = [ep.on_tick(now)]
+        while pending and pending[0][0] <= now:
+            _, sc, st = pending.pop(0)
+            commands.append(ep.on_scene(sc, st, now))
+        for v in commands:
+            if v is None:
+                continue
+            world_actions += 1                    # the world executes it and re-observes
+            x += v[0] * 50 / 240
+            stamp = now
+            track.add([x - 0.05, 0.0, 0.01], stamp, now)
+            pending.append((now + 2.5, scene(x), stamp))
+    assert ep.done and ep.success
+    assert world_actions == ep.steps == 8
+
+
+def test_continuous_stops_on_a_stale_scene_and_uses_the_latest_pusher_state():
+    ep, track, policy = episode("continuous", scene_timeout=1.0, pusher_timeout=0.5)
+    track.add([0.0, 0.0, 0.01], stamp=9.0, now=10.0)
+    track.add([0.03, 0.0, 0.01], stamp=10.0, now=10.2)
+    # The images are from t=9.5; the pusher has moved on: the command starts from now.
+    assert ep.on_scene(scene(0.0), stamp=9.5, now=10.3) is not None
+    np.testing.assert_array_equal(policy.calls[0][1], [0.03, 0.0, 0.01])
+    assert ep.on_tick(10.8) is None                       # still fresh
+    np.testing.assert_array_equal(ep.on_tick(11.5), STOP)  # stale: stop
+    assert ep.on_tick(11.6) is None and ep.stale          # not every tick
+    np.testing.assert_array_equal(ep.on_tick(12.6), STOP)  # but again after scene_timeout
+    # A fresh scene with only a stale pusher state: stop, do not plan.
+    np.testing.assert_array_equal(ep.on_scene(scene(0.0), stamp=12.7, now=12.7), STOP)
+    assert ep.steps == 1
+
+
+def test_the_episode_ends_after_max_steps_or_on_a_planning_error():
+    for timing, closing in (("lockstep", None), ("continuous", STOP)):
+        ep, track, _ = episode(timing, max_steps=2)
+        for k in range(3):
+            track.add([0.0, 0.0, 0.01], stamp=float(k), now=float(k))
+        assert ep.on_scene(scene(0.0), 0.0, 0.0) is not None
+        assert ep.on_scene(scene(0.0), 1.0, 1.0) is not None
+        last = ep.on_scene(scene(0.0), 2.0, 2.0)
+        assert ep.done and ep.success and ep.steps == 2
+        assert (last is None) if closing is None else np.array_equal(last, closing)
+        np.testing.assert_allclose(ep.errors, [0.2, 0.2])
+    ep, track, _ = episode(policy=Recorder(PlanningError("the plan holds NaN")))
+    track.add([0.0, 0.0, 0.01], 0.0, 0.0)
+    ep.on_scene(scene(0.0), 0.0, 0.0)
+    assert ep.done and not ep.success and "NaN" in ep.message
+    ep, track, _ = episode()
+    track.add([0.0, 0.0, 0.01], 0.0, 0.0)
+    ep.on_scene(scene(0.0, names=["a"]), 0.0, 0.0)
+    assert ep.done and not ep.success and "lacks the goal's objects b" in ep.message
+
+
+def test_bad_settings_and_pusher_states_are_refused():
+    with pytest.raises(ValueError, match="timing"):
+        EpisodeSettings(timing="sometimes")
+    with pytest.raises(ValueError, match="resend_after"):
+        EpisodeSettings(resend_after=0)
+    with pytest.raises(ValueError, match="NaN"):
+        PusherTrack().add([np.nan, 0, 0], 0.0, 0.0)
