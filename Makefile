@@ -17,8 +17,8 @@ test: setup
 lint: setup
 	@$(ENV) && ruff check .
 
-# One simulated closed-loop episode (bridge + planner processes, ground-truth state); the top
-# view goes to demo_top_view.png. Pass options with DEMO_ARGS="--seed 3".
+# One simulated closed-loop episode of the whole graph (bridge, camera_ingest, estimator,
+# planner), judged on ground truth; pictures go to demo_*.png. Options: DEMO_ARGS="--seed 3".
 demo: setup
 	@$(ENV) && push_demo $(DEMO_ARGS)
 

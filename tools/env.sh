@@ -16,4 +16,6 @@ done
 export PATH
 unset _osf_bin
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# Fast DDS transports sized for 640x480 frames (see the file's comment), unless chosen already.
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_osf_root/install/osf_common/share/osf_common/config/fastdds.xml}"
 unset _osf_root

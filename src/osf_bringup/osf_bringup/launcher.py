@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from osf_bringup.graph import GraphError, GraphFile, NodeSpec, parse_overrides
+from osf_common.share import installed_file
 
 
 def executable(package: str, name: str) -> str:
@@ -48,6 +49,9 @@ class Launcher:
                  echo: bool = False):
         self.graph, self.logs, self.echo = graph, Path(logs), echo
         self.env = {**os.environ, **graph.env, **(env or {})}
+        # Transports sized for the cameras' frames, unless the caller chose a profile.
+        self.env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE",
+                            installed_file("osf_common", "config/fastdds.xml"))
         self.logs.mkdir(parents=True, exist_ok=True)
         self.running: dict[str, _Running] = {}
         self._restart_at: dict[str, float] = {}
@@ -58,6 +62,8 @@ class Launcher:
 
     # --- processes ---------------------------------------------------------------------------
     def start(self) -> Launcher:
+        if self.running:
+            raise RuntimeError("this graph is already running")
         try:
             for spec in self.graph.nodes:
                 self._start(spec, starts=1)

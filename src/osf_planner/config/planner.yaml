@@ -26,3 +26,4 @@
     max_speed: 0.45           # m/s, never commanded faster
     episode_actions: 50
     position_tolerance: 0.0   # m; 0 = run all actions
+    torch_threads: 1          # 2 made replans 3x slower (OpenMP teams of several executor threads)

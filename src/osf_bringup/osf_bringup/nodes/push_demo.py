@@ -63,7 +63,8 @@ class EpisodeRecord:
 
 
 def start_graph(args, names: list[str], model: Path, kiloosf: str | None) -> Launcher:
-    """The rig's graph file with this episode's objects, models and seed."""
+    """The rig's graph file with this episode's objects, models and seed (started by
+    ``with``)."""
     overrides = {"bridge": {"objects": names},
                  "planner": {"model_path": str(model), "seed": args.seed}}
     if kiloosf is not None:
@@ -72,7 +73,7 @@ def start_graph(args, names: list[str], model: Path, kiloosf: str | None) -> Lau
         "osf_bringup", "graphs/" + ("sim_ground_truth.yaml" if args.ground_truth
                                     else "sim_perception.yaml"))
     graph = GraphFile.load(graph_file, overrides)
-    launcher = Launcher(graph, args.logs, env={"ROS_DOMAIN_ID": str(args.domain_id)}).start()
+    launcher = Launcher(graph, args.logs, env={"ROS_DOMAIN_ID": str(args.domain_id)})
     print(f"push_demo: {Path(graph_file).name}: {', '.join(n.name for n in graph.nodes)}; "
           f"node logs in {launcher.logs}/")
     return launcher

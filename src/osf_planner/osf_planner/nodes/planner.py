@@ -14,8 +14,10 @@ NaN and never over max_speed.
 from __future__ import annotations
 
 import math
+import queue
 import threading
 import time
+import traceback
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -54,10 +56,14 @@ class PlannerSettings:
     max_speed: float = 0.45
     episode_actions: int = EPISODE_ACTIONS
     position_tolerance: float = 0.0
+    torch_threads: int = 1          # see PARAMETERS
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.torch_threads < 1:
+            raise ValueError(f"torch_threads must be at least 1, got {self.torch_threads}")
+
 
 
 PARAMETERS = {
@@ -71,6 +77,9 @@ PARAMETERS = {
     "max_speed": "never command a faster pusher, m/s",
     "episode_actions": "actions per episode when the goal comes on /osf/goal or max_steps is 0",
     "position_tolerance": "stop early when the mean position error is below, m; 0 = never",
+    "torch_threads": "torch threads for planning. The executor runs planning on whichever of "
+                     "its threads is free, and each such thread brought its own spinning "
+                     "OpenMP team: with 2 threads a replan took 2.3 s against 0.8 s with 1",
 }
 MPPI_PARAMETERS = {
     "horizon": "MPPI horizon, actions",
@@ -99,6 +108,23 @@ COST_PARAMETERS = {
 }
 
 
+class _Reply:
+    """An answer handed from the planning thread to a waiting callback."""
+
+    def __init__(self):
+        self._event = threading.Event()
+        self._value = (None, None)
+
+    def give(self, value, error) -> None:
+        self._value = (value, error)
+        self._event.set()
+
+    def wait(self, timeout: float = 60.0):
+        if not self._event.wait(timeout):
+            return None, TimeoutError("the planning thread did not take the goal")
+        return self._value
+
+
 class Planner(Node):
     def __init__(self):
         super().__init__("planner")
@@ -113,6 +139,8 @@ class Planner(Node):
         self.episode_done = threading.Event()
         self._lock = threading.RLock()
         self._stale_said = False
+        self._inbox: queue.Queue = queue.Queue()
+        self._closing = threading.Event()
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
                                  callback_group=self._group)
@@ -125,12 +153,15 @@ class Planner(Node):
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
                                     cancel_callback=lambda _: CancelResponse.ACCEPT,
                                     callback_group=self._group)
+        self._planning = threading.Thread(target=self._plan_loop, name="planning", daemon=True)
+        self._planning.start()
         self.get_logger().info(f"{self.settings.mode} planner ({self.timing.timing}) with "
                                f"{self.model_path}: horizon {self.mppi.horizon}, samples "
                                f"{'auto' if self.settings.samples == 0 else self.mppi.samples}")
 
     def _read_parameters(self) -> None:
         s = self.settings = declare_settings(self, PlannerSettings(), PARAMETERS)
+        torch.set_num_threads(s.torch_threads)
         self.model_path = (Path(s.model_path) if s.model_path
                            else model_path(default_cache_dir(), s.preset))
         self.mppi = declare_settings(self, replace(MPPIConfig(), samples=max(s.samples, 2)),
@@ -139,6 +170,8 @@ class Planner(Node):
         self.timing = declare_settings(self, EpisodeSettings(), EPISODE_PARAMETERS)
 
     def on_shutdown(self) -> None:
+        self._closing.set()
+        self._planning.join(timeout=5.0)
         if self.context.ok() and self.timing.timing == "continuous":
             self.stop_pusher()
 
@@ -165,7 +198,7 @@ class Planner(Node):
             self.episode_done.set()
             self.get_logger().info(f"episode ended: {ep.message}")
 
-    # --- inputs ----------------------------------------------------------------------------
+    # --- inputs: callbacks only convert and queue; the planning thread does the rest --------
     def _on_scene(self, msg: SceneState) -> None:
         try:
             scene = conv.scene_to_arrays(msg)
@@ -173,14 +206,7 @@ class Planner(Node):
             self.get_logger().error(f"ignoring scene: {err}", throttle_duration_sec=5.0)
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._lock:
-            now = time.monotonic()
-            self.scene, self.scene_stamp, self.scene_time = scene, stamp, now
-            if self.episode is not None:
-                if self._stale_said:
-                    self._stale_said = False
-                    self.get_logger().info("fresh input again")
-                self._command(self.episode.on_scene(scene, stamp, now))
+        self._inbox.put(("scene", (scene, stamp), time.monotonic()))
 
     def _on_pusher(self, msg: PointStamped) -> None:
         try:
@@ -189,41 +215,101 @@ class Planner(Node):
             self.get_logger().error(f"ignoring pusher state: {err}", throttle_duration_sec=5.0)
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._lock:
-            now = time.monotonic()
-            self.pusher.add(position, stamp, now)
-            if self.episode is not None:
-                self._command(self.episode.on_pusher(now))
+        self._inbox.put(("pusher", (position, stamp), time.monotonic()))
 
     def _watchdog(self) -> None:
-        """Stop the pusher on stale input (continuous timing). Never waits for the lock: while
-        a scene is being planned on it is fresh, and a timer callback blocked here would hold
-        one of the executor's threads every period until none is left, after which the
-        executor spins on the ready timer and starves the planning of the GIL."""
-        if not self._lock.acquire(blocking=False):
-            return
+        self._inbox.put(("tick", None, time.monotonic()))
+
+    def _on_goal_topic(self, msg: SceneState) -> None:
         try:
-            ep = self.episode
-            if ep is None or ep.done:
-                return
-            v = ep.on_tick(time.monotonic())
-            if ep.stale and not self._stale_said:
-                self._stale_said = True
-                self.get_logger().warning(f"no fresh scene or pusher state for "
-                                          f"{self.timing.scene_timeout} s: stopping the pusher")
-            self._command(v)
-        finally:
-            self._lock.release()
+            goal = conv.scene_to_arrays(msg)
+        except conv.ConversionError as err:
+            self.get_logger().error(f"ignoring goal: {err}")
+            return
+        self._inbox.put(("start", (goal, self.settings.episode_actions,
+                                   self.settings.position_tolerance, None), time.monotonic()))
+
+    # --- the planning thread -----------------------------------------------------------------
+    def _plan_loop(self) -> None:
+        """All planning happens here, one event batch at a time. Executor callbacks never wait
+        on planning: blocked callbacks filled the executor's threads, and rclpy's
+        MultiThreadedExecutor then spins hot on the queued ones (ros2/rclpy#1452), starving
+        planning of the GIL (3x slower replans, minutes-long stalls). One thread also keeps
+        torch to one OpenMP team. A backlog is coalesced: every pusher state is kept, only the
+        newest scene is planned from."""
+        while not self._closing.is_set():
+            try:
+                events = [self._inbox.get(timeout=0.2)]
+            except queue.Empty:
+                continue
+            while True:
+                try:
+                    events.append(self._inbox.get_nowait())
+                except queue.Empty:
+                    break
+            try:
+                self._handle(events)
+            except Exception:  # noqa: BLE001 (log it and keep planning; stop in continuous)
+                self.get_logger().error("planning step failed:\n" + traceback.format_exc())
+                if self.timing.timing == "continuous":
+                    self.stop_pusher()
+
+    def _handle(self, events) -> None:
+        latest = self._take(events)
+        ep = self.episode
+        if ep is None or ep.done:
+            return
+        now = time.monotonic()
+        if latest is not None:
+            (scene, stamp), when = latest
+            self._command(ep.on_scene(scene, stamp, when))
+        if any(kind == "pusher" for kind, _, _ in events):
+            self._command(ep.on_pusher(now))
+        self._command(ep.on_tick(now))
+        self._say_staleness(ep)
+
+    def _take(self, events):
+        """Pusher states, goals and cancels in order; the newest scene, returned."""
+        latest = None
+        with self._lock:
+            for kind, data, when in events:
+                if kind == "pusher":
+                    self.pusher.add(*data, when)
+                elif kind == "start":
+                    self._start(*data)
+                elif kind == "cancel" and data is self.episode:
+                    self._command(data.finish(False, "cancelled"))
+                elif kind == "scene":
+                    latest = (data, when)
+            if latest is not None:
+                (self.scene, self.scene_stamp), self.scene_time = latest
+        return latest
+
+    def _say_staleness(self, ep: PushEpisode) -> None:
+        if ep.stale and not self._stale_said:
+            self._stale_said = True
+            self.get_logger().warning(f"no fresh scene or pusher state for "
+                                      f"{self.timing.scene_timeout} s: stopping the pusher")
+        elif not ep.stale and self._stale_said:
+            self._stale_said = False
+            self.get_logger().info("fresh input again")
 
     # --- episodes --------------------------------------------------------------------------
     def _policy(self, goal: conv.SceneArrays, max_steps: int):
         config = self.mppi
         if self.settings.samples == 0:
             config = replace(config, samples=samples_for(len(goal.names)))
-        planner = PushPlanner(self.dynamics, config, self.cost, self.settings.seed)
         if self.settings.mode == "closed_loop":
+            planner = PushPlanner(self.dynamics, config, self.cost, self.settings.seed)
             planner.set_goal(goal.poses)
-            return lambda poses, pusher, lo, hi, step: planner.act(poses, pusher, lo, hi)
+
+            def act(poses, pusher, lo, hi, step):
+                t0 = time.perf_counter()
+                v = planner.act(poses, pusher, lo, hi)
+                self.get_logger().info(f"action {step + 1} planned in "
+                                       f"{time.perf_counter() - t0:.2f} s")
+                return v
+            return act
         planner = PushPlanner(self.dynamics, replace(config, horizon=max_steps), self.cost,
                               self.settings.seed)
         planner.set_goal(goal.poses)
@@ -236,48 +322,52 @@ class Planner(Node):
             return plan[step]
         return play
 
-    def start_episode(self, goal: conv.SceneArrays, max_steps: int,
-                      tolerance: float) -> PushEpisode:
-        with self._lock:
+    def _start(self, goal: conv.SceneArrays, max_steps: int, tolerance: float,
+               reply: _Reply | None) -> None:
+        """On the planning thread: end a running episode, begin the new one from the newest
+        scene (in lock-step the world has not moved since; in continuous timing only while it
+        is fresh)."""
+        try:
             if self.episode is not None and not self.episode.done:
                 self._command(self.episode.finish(False, "replaced by a new goal"))
             max_steps = max_steps or self.settings.episode_actions
-            self.episode = PushEpisode(goal, max_steps, tolerance, self._policy(goal, max_steps),
-                                       self.pusher, self.timing)
-            self.episode_done = threading.Event()
-            self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
-                                   f"{max_steps} actions")
-            now = time.monotonic()
-            # The world has not moved since the last scene in lock-step, so it is planned from
-            # at once; in continuous timing only while it is fresh.
-            if self.scene is not None and (self.timing.timing == "lockstep" or
-                                           now - self.scene_time <= self.timing.scene_timeout):
-                self._command(self.episode.on_scene(self.scene, self.scene_stamp, now))
-            return self.episode
-
-    def _on_goal_topic(self, msg: SceneState) -> None:
-        try:
-            goal = conv.scene_to_arrays(msg)
-            self.start_episode(goal, self.settings.episode_actions,
-                               self.settings.position_tolerance)
-        except (conv.ConversionError, PlanningError, ValueError) as err:
+            episode = PushEpisode(goal, max_steps, tolerance, self._policy(goal, max_steps),
+                                  self.pusher, self.timing)
+        except (PlanningError, ValueError) as err:
             self.get_logger().error(f"ignoring goal: {err}")
+            if reply is not None:
+                reply.give(None, err)
+            return
+        self.episode, self.episode_done = episode, threading.Event()
+        if reply is not None:
+            reply.give((episode, self.episode_done), None)
+        self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
+                               f"{max_steps} actions")
+        now = time.monotonic()
+        if self.scene is not None and (self.timing.timing == "lockstep" or
+                                       now - self.scene_time <= self.timing.scene_timeout):
+            self._command(episode.on_scene(self.scene, self.scene_stamp, self.scene_time))
 
     def _execute(self, handle):
         try:
             goal = conv.scene_to_arrays(handle.request.goal)
-            ep = self.start_episode(goal, int(handle.request.max_steps),
-                                    float(handle.request.position_tolerance))
-            done = self.episode_done
-        except (conv.ConversionError, PlanningError, ValueError) as err:
+        except conv.ConversionError as err:
             handle.abort()
             return PushToGoal.Result(success=False, message=str(err))
+        reply = _Reply()
+        self._inbox.put(("start", (goal, int(handle.request.max_steps),
+                                   float(handle.request.position_tolerance), reply),
+                         time.monotonic()))
+        started, err = reply.wait()
+        if started is None:
+            handle.abort()
+            return PushToGoal.Result(success=False, message=str(err))
+        ep, done = started
         reported = -1
         while not done.wait(0.05):
             if handle.is_cancel_requested:
-                with self._lock:
-                    self._command(ep.finish(False, "cancelled"))
-                    self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
+                self._inbox.put(("cancel", ep, time.monotonic()))
+                self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
                 handle.canceled()
                 return self._result(ep)
             if ep.steps != reported and ep.errors is not None:

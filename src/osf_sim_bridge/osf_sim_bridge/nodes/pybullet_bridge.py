@@ -241,16 +241,22 @@ class PyBulletBridge(Node):
         self._stamp, self._published = stamp, time.monotonic()
         state = self.rig.state()
         labels = list(state.names)
-        for cam, render in self.rig.observe():
-            image_pub, info_pub, mask_pub, labels_pub = self._cam_pubs[cam.name]
-            cam_header = Header(stamp=stamp, frame_id=cam.name)
-            image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
-            info_pub.publish(conv.intrinsics_to_camera_info(cam.intrinsics, cam_header))
-            mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
-            labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
+        views = self.rig.observe()
+        # Small messages first: sent after the burst of images, one was often lost and only
+        # repaired by the reliable writer's next heartbeat, seconds later.
         self._truth_pub.publish(self._scene_msg(state, stamp))
         if self._pusher_pub is not None:
             self._pusher_pub.publish(conv.array_to_pusher_state(state.pusher, stamp))
+        for cam, _ in views:
+            _, info_pub, _, labels_pub = self._cam_pubs[cam.name]
+            cam_header = Header(stamp=stamp, frame_id=cam.name)
+            info_pub.publish(conv.intrinsics_to_camera_info(cam.intrinsics, cam_header))
+            labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
+        for cam, render in views:
+            image_pub, _, mask_pub, _ = self._cam_pubs[cam.name]
+            cam_header = Header(stamp=stamp, frame_id=cam.name)
+            mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
+            image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
         return stamp
 
     def _scene_msg(self, state: RigState, stamp) -> SceneState:
