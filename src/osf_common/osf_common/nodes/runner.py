@@ -8,7 +8,9 @@ node keeps serving (``rclpy.spin`` would instead end the process with it).
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 
@@ -21,9 +23,11 @@ from rclpy.signals import SignalHandlerOptions
 STARTUP_EXIT_CODE = 2
 
 
-def spin_logging_errors(node: Node, executor: Executor) -> None:
-    """Spin until shutdown; a callback's exception is logged with its traceback, not raised."""
-    while executor.context.ok():
+def spin_logging_errors(node: Node, executor: Executor,
+                        stop: threading.Event | None = None) -> None:
+    """Spin until shutdown (or ``stop``); a callback's exception is logged with its traceback,
+    not raised."""
+    while executor.context.ok() and not (stop is not None and stop.is_set()):
         try:
             executor.spin_once(timeout_sec=0.5)
         except ExternalShutdownException:
@@ -41,10 +45,19 @@ def run_node(name: str, make_node: Callable[[], Node], args=None, *,
 
     ``startup_errors``: what building the node may raise for bad input (rclpy's parameter
     errors are always among them). The node's ``on_shutdown()``, if it has one, runs before
-    it is destroyed, with the context still up when ``park_on_interrupt`` keeps rclpy's
-    SIGINT handler out (so a robot can be parked after Ctrl-C)."""
+    it is destroyed. With ``park_on_interrupt`` the context outlives Ctrl-C (so a robot can be
+    parked): the first SIGINT only ends the spinning, between two waits, never as an exception
+    inside rclpy (one raised mid-wait could leave the executor holding its lock, and parking
+    then hung until the process was killed); a second SIGINT gives up on the clean stop."""
     options = SignalHandlerOptions.NO if park_on_interrupt else SignalHandlerOptions.ALL
     rclpy.init(args=args, signal_handler_options=options)
+    stop = threading.Event()
+    if park_on_interrupt:
+        def on_sigint(signum, frame):
+            if stop.is_set():
+                raise KeyboardInterrupt
+            stop.set()
+        signal.signal(signal.SIGINT, on_sigint)
     node = None
     try:
         try:
@@ -54,7 +67,8 @@ def run_node(name: str, make_node: Callable[[], Node], args=None, *,
             raise SystemExit(STARTUP_EXIT_CODE) from None
         runner = executor()
         runner.add_node(node)
-        spin_logging_errors(node, runner)
+        spin_logging_errors(node, runner, stop)
+        runner.remove_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

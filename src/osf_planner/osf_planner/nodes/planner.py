@@ -231,12 +231,11 @@ class Planner(Node):
 
     # --- the planning thread -----------------------------------------------------------------
     def _plan_loop(self) -> None:
-        """All planning happens here, one event batch at a time. Executor callbacks never wait
-        on planning: blocked callbacks filled the executor's threads, and rclpy's
-        MultiThreadedExecutor then spins hot on the queued ones (ros2/rclpy#1452), starving
-        planning of the GIL (3x slower replans, minutes-long stalls). One thread also keeps
-        torch to one OpenMP team. A backlog is coalesced: every pusher state is kept, only the
-        newest scene is planned from."""
+        """All planning happens here, one event batch at a time, so executor callbacks only
+        convert and queue and never wait on planning (blocked ones used to hold the executor's
+        threads), and torch is called from one thread only (calls from several threads, each
+        with its own OpenMP team, made replans about 3x slower). A backlog is coalesced:
+        every pusher state is kept, only the newest scene is planned from."""
         while not self._closing.is_set():
             try:
                 events = [self._inbox.get(timeout=0.2)]
