@@ -137,7 +137,6 @@ class Planner(Node):
         self.pusher = PusherTrack()
         self.episode: PushEpisode | None = None
         self.episode_done = threading.Event()
-        self._lock = threading.RLock()
         self._stale_said = False
         self._inbox: queue.Queue = queue.Queue()
         self._closing = threading.Event()
@@ -268,20 +267,20 @@ class Planner(Node):
         self._say_staleness(ep)
 
     def _take(self, events):
-        """Pusher states, goals and cancels in order; the newest scene, returned."""
+        """Pusher states, goals and cancels in order; the newest scene, returned. Only the
+        planning thread touches the episode and the track, so nothing here needs a lock."""
         latest = None
-        with self._lock:
-            for kind, data, when in events:
-                if kind == "pusher":
-                    self.pusher.add(*data, when)
-                elif kind == "start":
-                    self._start(*data)
-                elif kind == "cancel" and data is self.episode:
-                    self._command(data.finish(False, "cancelled"))
-                elif kind == "scene":
-                    latest = (data, when)
-            if latest is not None:
-                (self.scene, self.scene_stamp), self.scene_time = latest
+        for kind, data, when in events:
+            if kind == "pusher":
+                self.pusher.add(*data, when)
+            elif kind == "start":
+                self._start(*data)
+            elif kind == "cancel" and data is self.episode:
+                self._command(data.finish(False, "cancelled"))
+            elif kind == "scene":
+                latest = (data, when)
+        if latest is not None:
+            (self.scene, self.scene_stamp), self.scene_time = latest
         return latest
 
     def _say_staleness(self, ep: PushEpisode) -> None:
