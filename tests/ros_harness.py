@@ -21,6 +21,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from osf_common.nodes import replies
+
 REPO = Path(__file__).resolve().parents[1]
 INSTALL = REPO / "install"
 
@@ -106,42 +108,27 @@ def spin_until(node: Node, predicate, timeout: float, what: str) -> None:
         executor.shutdown()
 
 
-def call_service(node: Node, client, request, timeout: float = 30.0,
-                 attempt: float = 5.0):
-    """The answer to ``request``, sent again when none comes within ``attempt`` seconds.
+def _executor(node: Node) -> SingleThreadedExecutor:
+    return SingleThreadedExecutor(context=node.context)
 
-    A DDS service can drop a reply when its reply writer has not yet matched the client's
-    reply reader although the request got through (a known discovery race, e.g.
-    ros2/rmw_connextdds#132); a second request after discovery has settled is answered."""
+
+def call_service(node: Node, client, request, timeout: float = 30.0, attempt: float = 5.0):
+    """The answer to ``request`` (asked again while a reply is lost: ``replies.call_service``)."""
     spin_until(node, client.service_is_ready, timeout, f"the service {client.srv_name}")
-    deadline = time.monotonic() + timeout
-    while True:
-        future = client.call_async(request)
-        try:
-            spin_until(node, future.done, min(attempt, max(0.1, deadline - time.monotonic())),
-                       f"the answer of {client.srv_name}")
-            return future.result()
-        except TimeoutError:
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for the answer "
-                                   f"of {client.srv_name}") from None
+    return replies.call_service(node, client, request, timeout=timeout, attempt=attempt,
+                                executor=_executor(node))
 
 
-def action_result(node: Node, handle, timeout: float = 60.0, attempt: float = 5.0):
-    """The result of an accepted action goal, asked again when a reply is lost: the result
-    is a service under the hood, with the same discovery race as ``call_service``."""
-    deadline = time.monotonic() + timeout
-    while True:
-        future = handle.get_result_async()
-        try:
-            spin_until(node, future.done, min(attempt, max(0.1, deadline - time.monotonic())),
-                       "the action's result")
-            return future.result()
-        except TimeoutError:
-            if time.monotonic() >= deadline:
-                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for the action's "
-                                   "result") from None
+def send_goal(node: Node, client, goal, feedback_callback=None, timeout: float = 30.0):
+    """The goal handle, once the server answered (``replies.send_goal``)."""
+    spin_until(node, client.server_is_ready, timeout, "the action server")
+    return replies.send_goal(node, client, goal, feedback_callback=feedback_callback,
+                             timeout=timeout, executor=_executor(node))
+
+
+def action_result(node: Node, handle, timeout: float = 60.0):
+    """The result of an accepted goal (``replies.action_result``)."""
+    return replies.action_result(node, handle, timeout=timeout, executor=_executor(node))
 
 
 def wait_for_message(node: Node, msg_type, topic: str, timeout: float = 20.0, qos=10):

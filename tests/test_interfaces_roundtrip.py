@@ -11,10 +11,11 @@ from osf_interfaces.action import PushToGoal
 import ros_samples as samples
 from ros_harness import (
     NodeProcess,
+    action_result,
     call_service,
     message_differences,
     python_script,
-    spin_until,
+    send_goal,
     wait_for_message,
 )
 
@@ -52,16 +53,12 @@ def test_every_service_round_trips(peer_node):
 
 def test_action_goal_feedback_result_round_trip(peer_node):
     client = ActionClient(peer_node, PushToGoal, samples.ACTION_NAME)
-    spin_until(peer_node, client.server_is_ready, 30, "the push_to_goal action server")
     feedback = []
-    send = client.send_goal_async(samples.push_goal(),
-                                  feedback_callback=lambda fb: feedback.append(fb.feedback))
-    spin_until(peer_node, send.done, 30, "goal acceptance")
-    handle = send.result()
+    handle = send_goal(peer_node, client, samples.push_goal(),
+                       feedback_callback=lambda fb: feedback.append(fb.feedback))
     assert handle.accepted
-    result = handle.get_result_async()
-    spin_until(peer_node, result.done, 30, "the action result")
-    assert message_differences(samples.push_result(), result.result().result) == []
+    result = action_result(peer_node, handle, 30)
+    assert message_differences(samples.push_result(), result.result) == []
     assert [message_differences(samples.push_feedback(i + 1), fb) for i, fb in
             enumerate(feedback)] == [[]] * samples.FEEDBACK_STEPS
 

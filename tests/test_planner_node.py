@@ -14,7 +14,14 @@ from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import SceneState
 from osf_interfaces.srv import ResetEpisode
 
-from ros_harness import NodeProcess, action_result, call_service, executable, spin_until
+from ros_harness import (
+    NodeProcess,
+    action_result,
+    call_service,
+    executable,
+    send_goal,
+    spin_until,
+)
 
 
 @pytest.fixture
@@ -61,9 +68,9 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
                                     start.bbox_max, np.ones(3))
             goal.poses[0, 0] += 0.05
             feedback = []
-            handle = wait_future(node, client.send_goal_async(
-                PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=4),
-                feedback_callback=lambda m: feedback.append(m.feedback)), 30, "acceptance")
+            handle = send_goal(node, client,
+                               PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=4),
+                               feedback_callback=lambda m: feedback.append(m.feedback))
             assert handle.accepted
             answer = action_result(node, handle, 90)
             assert answer.status == GoalStatus.STATUS_SUCCEEDED, answer.result.message
@@ -87,8 +94,8 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             assert truth[-1].step == start.step + 4
 
             # Cancelling stops the pusher at once.
-            handle = wait_future(node, client.send_goal_async(
-                PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=200)), 30, "accept")
+            handle = send_goal(node, client,
+                               PushToGoal.Goal(goal=conv.arrays_to_scene(goal), max_steps=200))
             spin_until(node, lambda: len(commands.received) >= 8, 30, "pushing")
             wait_future(node, handle.cancel_goal_async(), 30, "the cancel")
             answer = action_result(node, handle, 30)

@@ -38,6 +38,7 @@ from osf_bringup.demo import (
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import GraphStopped, Launcher
 from osf_common.cache import default_cache_dir
+from osf_common.nodes import replies
 from osf_common.share import installed_file
 from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
 from osf_interfaces import conversions as conv
@@ -114,12 +115,15 @@ class DemoClient(Node):
 
     def reset(self, seed: int, names: list[str]):
         """The start scene, and the stamp the world published it with."""
-        future = self.reset_client.call_async(ResetEpisode.Request(seed=seed, object_names=names))
-        rclpy.spin_until_future_complete(self, future, timeout_sec=60)
-        if not future.done() or not future.result().success:
-            raise RuntimeError("the bridge did not reset the episode: "
-                               + (future.result().message if future.done() else "no answer"))
-        scene = future.result().scene
+        try:   # a reset to a seed may run twice: asking again is safe
+            answer = replies.call_service(self, self.reset_client,
+                                          ResetEpisode.Request(seed=seed, object_names=names),
+                                          timeout=60, attempt=15)
+        except replies.NoReply as err:
+            raise RuntimeError(f"the bridge did not reset the episode: {err}") from None
+        if not answer.success:
+            raise RuntimeError(f"the bridge did not reset the episode: {answer.message}")
+        scene = answer.scene
         start = conv.scene_to_arrays(scene)
         self.pusher_path[:] = [tuple(start.pusher_position[:2])]
         return start, scene.header.stamp
@@ -146,26 +150,25 @@ class DemoClient(Node):
                          f"{position_errors(true.poses[idx], goal.poses).mean():.3f} m")
             print(line, flush=True)
 
-        send = self.action.send_goal_async(PushToGoal.Goal(goal=conv.arrays_to_scene(goal),
-                                                           max_steps=actions),
-                                           feedback_callback=feedback)
-        rclpy.spin_until_future_complete(self, send, timeout_sec=30)
-        if not send.done():
-            raise RuntimeError("the planner did not accept the goal")
-        handle = send.result()
+        try:
+            handle = replies.send_goal(self, self.action,
+                                       PushToGoal.Goal(goal=conv.arrays_to_scene(goal),
+                                                       max_steps=actions),
+                                       feedback_callback=feedback, timeout=30)
+        except replies.NoReply as err:
+            raise RuntimeError(f"the planner did not answer the goal: {err}") from None
+        if not handle.accepted:
+            raise RuntimeError("the planner rejected the goal")
         deadline = time.monotonic() + timeout
         while handle.status not in ENDED:
             rclpy.spin_once(self, timeout_sec=0.1)
             self._check_graph()
             if time.monotonic() > deadline:
                 raise RuntimeError(f"the episode did not end within {timeout} s")
-        # The result is a service reply, which DDS can drop while discovery settles: ask again.
-        for _ in range(10):
-            result_future = handle.get_result_async()
-            rclpy.spin_until_future_complete(self, result_future, timeout_sec=3.0)
-            if result_future.done():
-                return result_future.result().result
-        raise RuntimeError("the planner never answered the result request")
+        try:
+            return replies.action_result(self, handle, timeout=30, attempt=3).result
+        except replies.NoReply as err:
+            raise RuntimeError(f"the planner never gave the result: {err}") from None
 
     def settle(self, seconds: float = 0.5) -> None:
         """Take in what is still on its way (the last scene, overlay, pusher state)."""
