@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
 
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
@@ -149,7 +150,9 @@ def push_goal() -> PushToGoal.Goal:
 
 
 def push_feedback(step: int) -> PushToGoal.Feedback:
-    return PushToGoal.Feedback(step=step, mean_position_error=0.1 / step)
+    return PushToGoal.Feedback(step=step, mean_position_error=0.1 / step,
+                               state_stamp=Time(sec=40 + step, nanosec=5_000_000),
+                               pusher_position=Point(x=0.01 * step, y=-0.02, z=0.015))
 
 
 def push_result() -> PushToGoal.Result:

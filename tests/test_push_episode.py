@@ -45,11 +45,14 @@ def episode(timing="lockstep", max_steps=10, policy=None, **settings):
 def test_lockstep_pairs_the_scene_with_the_pusher_state_of_its_stamp():
     ep, track, policy = episode()
     track.add([0.0, -0.1, 0.01], stamp=1.0, now=1.0)
-    track.add([0.5, 0.5, 0.01], stamp=2.0, now=2.0)     # a later state: not the scene's
+    track.add([0.5, 0.5, 0.01], stamp=0.5, now=2.0)     # received last, not the scene's
     v = ep.on_scene(scene(0.0), stamp=1.0, now=2.1)
     np.testing.assert_array_equal(v, [0.1, 0.0])
     np.testing.assert_array_equal(policy.calls[0][1], [0.0, -0.1, 0.01])
     assert ep.steps == 1
+    stamp, pusher = ep.planned_from           # what the feedback reports
+    assert stamp == 1.0
+    np.testing.assert_array_equal(pusher, [0.0, -0.1, 0.01])
 
 
 def test_lockstep_waits_for_a_late_pusher_state_then_plans():
@@ -60,6 +63,27 @@ def test_lockstep_waits_for_a_late_pusher_state_then_plans():
     v = ep.on_pusher(now=3.2)
     assert v is not None and ep.steps == 1
     np.testing.assert_array_equal(policy.calls[0][1], [0.01, 0.02, 0.01])
+
+
+def test_lockstep_does_not_plan_from_a_state_the_world_has_left():
+    ep, track, policy = episode()
+    track.add([0.0, 0.0, 0.01], stamp=1.0, now=1.0)
+    track.add([0.3, 0.3, 0.01], stamp=5.0, now=5.0)     # e.g. the world was reset at 5.0
+    assert ep.on_scene(scene(0.0), stamp=1.0, now=5.1) is None
+    assert ep.on_pusher(now=5.2) is None and not policy.calls
+    assert ep.on_scene(scene(0.1), stamp=5.0, now=6.0) is not None
+    np.testing.assert_array_equal(policy.calls[0][1], [0.3, 0.3, 0.01])
+
+
+def test_lockstep_reports_a_long_wait_for_the_next_scene():
+    ep, track, _ = episode(wait_warning=10.0)
+    track.add([0.0, 0.0, 0.01], stamp=1.0, now=1.0)
+    assert not ep.waiting(50.0)                         # nothing commanded yet
+    ep.on_scene(scene(0.0), stamp=1.0, now=2.0)
+    assert not ep.waiting(11.0) and ep.waiting(12.5)    # e.g. the estimator died
+    track.add([0.1, 0.0, 0.01], stamp=2.0, now=13.0)
+    ep.on_scene(scene(0.1), stamp=2.0, now=13.0)
+    assert not ep.waiting(13.5)
 
 
 def test_lockstep_sends_only_planned_commands_and_resends_a_lost_one():
@@ -131,11 +155,12 @@ def test_continuous_stops_on_a_stale_scene_and_uses_the_latest_pusher_state():
 def test_the_episode_ends_after_max_steps_or_on_a_planning_error():
     for timing, closing in (("lockstep", None), ("continuous", STOP)):
         ep, track, _ = episode(timing, max_steps=2)
-        for k in range(3):
+        answers = []
+        for k in range(3):      # the world answers each action with its next state
             track.add([0.0, 0.0, 0.01], stamp=float(k), now=float(k))
-        assert ep.on_scene(scene(0.0), 0.0, 0.0) is not None
-        assert ep.on_scene(scene(0.0), 1.0, 1.0) is not None
-        last = ep.on_scene(scene(0.0), 2.0, 2.0)
+            answers.append(ep.on_scene(scene(0.0), float(k), float(k)))
+        assert answers[0] is not None and answers[1] is not None
+        last = answers[2]
         assert ep.done and ep.success and ep.steps == 2
         assert (last is None) if closing is None else np.array_equal(last, closing)
         np.testing.assert_allclose(ep.errors, [0.2, 0.2])

@@ -13,6 +13,7 @@
   <!-- Training data only (train_dynamics generates its push data in the simulator); no node imports it. -->
   <exec_depend>osf_sim_bridge</exec_depend>
   <exec_depend>action_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

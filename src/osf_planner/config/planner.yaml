@@ -23,6 +23,7 @@
     pusher_timeout: 1.0       # continuous: s before a /pusher/state is too old to plan from
     stamp_tolerance: 0.05     # s: a pusher state this close to a scene's stamp is its
     resend_after: 3.0         # lockstep: s before an unexecuted command is sent again
+    wait_warning: 10.0        # lockstep: s without a newer scene before the wait is logged
     max_speed: 0.45           # m/s, never commanded faster
     episode_actions: 50
     position_tolerance: 0.0   # m; 0 = run all actions

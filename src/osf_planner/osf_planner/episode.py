@@ -9,6 +9,8 @@ the world's pusher state still carries the planned-from stamp long after the com
 (``resend_after``), the world never executed it: the command was lost and is sent again (a
 scene is no evidence either way, since a slow estimator may still be working through older
 observations). The world re-publishes its state while idle, so a lost observation comes back.
+A scene older than the world's newest pusher state shows a state the world has left (after a
+reset, or an estimator still catching up) and is not planned from.
 In continuous mode (the real rig) the world runs on: a scene or pusher state older than its
 timeout stops the pusher until fresh ones arrive.
 
@@ -44,11 +46,13 @@ class EpisodeSettings:
     pusher_timeout: float = 1.0     # a pusher state older than this is not used, s
     stamp_tolerance: float = 0.05   # a pusher state this close to a scene's stamp is its, s
     resend_after: float = 3.0       # lock-step: the same state this long after a command, s
+    wait_warning: float = 10.0      # lock-step: no new scene this long is reported, s
 
     def __post_init__(self):
         if self.timing not in TIMINGS:
             raise ValueError(f"timing must be one of {TIMINGS}, got {self.timing!r}")
-        for name in ("scene_timeout", "pusher_timeout", "stamp_tolerance", "resend_after"):
+        for name in ("scene_timeout", "pusher_timeout", "stamp_tolerance", "resend_after",
+                     "wait_warning"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
@@ -99,6 +103,7 @@ class PushEpisode:
         self.message = ""
         self.errors: np.ndarray | None = None
         self.stale = False                  # continuous: stopped for want of fresh input
+        self.planned_from: tuple[float, np.ndarray] | None = None  # last (stamp, pusher xyz)
         self._planned_stamp: float | None = None
         self._command: tuple[np.ndarray, float] | None = None   # last planned, when sent
         self._pending: tuple[SceneArrays, float] | None = None  # waiting for its pusher state
@@ -108,6 +113,13 @@ class PushEpisode:
     @property
     def lockstep(self) -> bool:
         return self.settings.timing == "lockstep"
+
+    def waiting(self, now: float) -> bool:
+        """Lock-step: no scene of a newer state for ``wait_warning`` seconds since the last
+        command (the world waits for the next one, so the planner can only wait too)."""
+        if not self.lockstep or self.done or self._command is None:
+            return False
+        return now - max(self._command[1], self._scene_seen) > self.settings.wait_warning
 
     # --- inputs ------------------------------------------------------------------------------
     def on_scene(self, scene: SceneArrays, stamp: float, now: float) -> np.ndarray | None:
@@ -159,6 +171,9 @@ class PushEpisode:
 
     def _try_step(self, now: float) -> np.ndarray | None:
         scene, stamp = self._pending
+        if self.lockstep and self.pusher.newest_stamp() > stamp + self.settings.stamp_tolerance:
+            self._pending = None             # the world has moved on (or was reset) since
+            return None
         pusher = self._pusher_for(stamp, now)
         if pusher is None:
             if self.lockstep:
@@ -189,6 +204,7 @@ class PushEpisode:
             return self.finish(False, f"planning failed: {err}")
         self.steps += 1
         self._planned_stamp = stamp
+        self.planned_from = (stamp, np.asarray(pusher, dtype=np.float64).copy())
         self._command = (v, now)
         return v
 

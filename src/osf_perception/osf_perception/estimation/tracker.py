@@ -5,15 +5,23 @@ narrow per-object refinement (``refine``; None skips it), then the light is esti
 poses; every later observation is tracked from the last estimate.
 An estimate that is not finite is refused and the last good one kept. The appendix's masks-in-
 first-frame-only mode tracks with the appearance loss instead.
+
+Ours: a track is lost when, after tracking, the masks' mean (1 - IoU) per object exceeds
+``lost_after`` (the world was reset, a person moved an object, a warm start was wrong); the
+initial search then runs again on the same observation. A restarted estimator can be warm-
+started from its last published poses (``warm_start``) and so skip the initial search.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 
+from osf_common.atomic import atomic_write_json
 from osf_interfaces.arrays import CameraArrays, ViewArrays
 from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, estimate_light
 from osf_perception.estimation.pose import (
@@ -41,6 +49,7 @@ class TrackerSettings:
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
     min_mask_pixels: int = 20
+    lost_after: float | None = 0.6   # mean (1 - IoU) per object; None: never re-initialise
 
 
 @dataclass
@@ -50,6 +59,8 @@ class TrackerState:
     light_fit: LightFit | None = None
     last: PoseEstimate | None = None
     updates: int = 0
+    reinitialised: int = 0      # tracks found lost and searched again from the masks
+    warm: bool = False          # the poses came from warm_start, not from an observation
 
 
 def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
@@ -113,23 +124,44 @@ class Tracker:
         if empty:
             raise EstimationError(f"no mask pixels for {', '.join(empty)} in any view")
 
+    def warm_start(self, poses) -> None:
+        """Track the next observation from ``poses`` (N, 7) instead of searching anew; if the
+        track turns out lost there, the initial search runs after all."""
+        p = np.asarray(poses, dtype=np.float64)
+        if p.shape != (len(self.names), 7) or not np.all(np.isfinite(p)):
+            raise ValueError(f"warm start needs finite poses of shape ({len(self.names)}, 7), "
+                             f"got {p.shape}")
+        self.state.poses, self.state.warm = p, True
+
     def update(self, views: list[ViewArrays]) -> PoseEstimate:
-        """Estimate the poses from one observation (the initial search the first time)."""
+        """Estimate the poses from one observation (the initial search the first time, or when
+        the track is lost)."""
         s, st = self.settings, self.state
         first = st.poses is None
         search = s.initial if first else s.tracking
         obs = observation_from_views(views, self.names, st.light, search.loss != "mse",
                                      self.backgrounds)
         self._check_masks(obs, search)
-        result = (self._initial(obs) if first else
-                  estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates))
+        if first:
+            result = self._initial(obs)
+        else:
+            result = estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates)
+            if self.lost(result, search):
+                result = self._initial(obs)
+                st.reinitialised += 1
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
-        st.poses, st.last = result.poses, result
+        st.poses, st.last, st.warm = result.poses, result, False
         st.updates += 1
-        if first and s.light is not None:
+        if st.light_fit is None and s.light is not None:
             self.estimate_light(views)
         return result
+
+    def lost(self, result: PoseEstimate, search: PoseSearch) -> bool:
+        """Whether a tracking result no longer matches the masks (only an IoU loss says)."""
+        limit = self.settings.lost_after
+        return (limit is not None and search.loss == "iou"
+                and result.loss / len(self.names) > limit)
 
     def estimate_light(self, views: list[ViewArrays]) -> LightFit:
         st = self.state
@@ -161,3 +193,31 @@ class Tracker:
         """1 for a perfect match, falling with the loss per object and view."""
         per = result.loss / max(1, len(self.models) * views)
         return float(np.clip(1.0 - per, 0.0, 1.0))
+
+
+def save_poses(path: str | Path, names: list[str], poses: np.ndarray, now: float) -> None:
+    """The latest estimate, for a restarted estimator's warm start (written atomically)."""
+    atomic_write_json(path, {"names": list(names), "poses": np.asarray(poses).tolist(),
+                             "time": float(now)}, indent=None)
+
+
+def saved_poses(path: str | Path, names: list[str], max_age: float,
+                now: float) -> tuple[np.ndarray | None, str]:
+    """The poses ``save_poses`` wrote, if they are of these objects and at most ``max_age``
+    seconds old; else None. The text says which, for the log."""
+    path = Path(path)
+    if not path.is_file():
+        return None, f"no saved estimate at {path}"
+    try:
+        doc = json.loads(path.read_text())
+        poses = np.asarray(doc["poses"], dtype=np.float64)
+        saved_names, age = list(doc["names"]), now - float(doc["time"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return None, f"the saved estimate {path} is unreadable ({err})"
+    if saved_names != list(names) or poses.shape != (len(names), 7):
+        return None, f"the saved estimate {path} is of other objects ({saved_names})"
+    if not 0 <= age <= max_age:
+        return None, f"the saved estimate {path} is {age:.0f} s old (more than {max_age:.0f})"
+    if not np.all(np.isfinite(poses)):
+        return None, f"the saved estimate {path} holds NaN"
+    return poses, f"warm start from {path} ({age:.1f} s old)"

@@ -9,6 +9,7 @@ good estimate kept.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -30,7 +31,13 @@ from osf_perception.estimation.pose import (
     TRACKING_MASKS,
     PoseSearch,
 )
-from osf_perception.estimation.tracker import EstimationError, Tracker, TrackerSettings
+from osf_perception.estimation.tracker import (
+    EstimationError,
+    Tracker,
+    TrackerSettings,
+    save_poses,
+    saved_poses,
+)
 from osf_perception.ingest import IngestError, load_backgrounds
 from osf_perception.kiloosf.model import MODEL_FOLDER, KiloOSF, ModelFileError, model_file
 from osf_perception.kiloosf.renderer import render_views
@@ -44,6 +51,9 @@ class EstimatorSettings:
     background_dir: str = ""
     cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
     seed: int = 0
+    lost_after: float = 0.6
+    state_file: str = ""
+    warm_start_age: float = 30.0
 
 
 PARAMETERS = {
@@ -54,6 +64,11 @@ PARAMETERS = {
                       "over; empty = none",
     "cameras": "cameras with an empty-table capture in background_dir",
     "seed": "CMA-ES seed",
+    "lost_after": "tracking's mean (1 - IoU) per object above which the track is lost and the "
+                  "initial search runs again; 0 = never",
+    "state_file": "where the latest estimate is kept for a restarted estimator's warm start "
+                  "(relative: in the cache); empty = nowhere",
+    "warm_start_age": "a kept estimate older than this many seconds is not used, s",
 }
 SEARCH_PARAMETERS = {
     "sigma": "CMA-ES sigma",
@@ -84,6 +99,15 @@ class Estimator(Node):
             if s.background_dir else None
         self.tracker = Tracker(models, tracker_settings, backgrounds)
         self.latest_views = None
+        self.state_file = (Path(default_cache_dir()) / s.state_file).expanduser() \
+            if s.state_file else None
+        if self.state_file is not None:
+            poses, why = saved_poses(self.state_file, list(s.objects), s.warm_start_age,
+                                     time.time())
+            if poses is not None:
+                self.tracker.warm_start(poses)
+            self.get_logger().info(why)
+        self._light_published = None
         self.scene_pub = self.create_publisher(SceneState, "/osf/scene", 5)
         self.goal_pub = self.create_publisher(SceneState, "/osf/goal", 5)
         self.light_pub = self.create_publisher(LightEstimate, "/osf/light", 5)
@@ -111,7 +135,8 @@ class Estimator(Node):
         return s, TrackerSettings(
             initial=search("initial", INITIAL_MASKS),
             refine=search("refine", REFINE_MASKS) if refine else None,
-            tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed)
+            tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed,
+            lost_after=s.lost_after or None)
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
@@ -126,22 +151,33 @@ class Estimator(Node):
         return views
 
     def _on_observation(self, msg: Observation) -> None:
+        st = self.tracker.state
+        searched, warm = st.reinitialised, st.warm
         try:
             views = self._views(msg)
-            first = self.tracker.state.poses is None
             result = self.tracker.update(views)
         except (EstimationError, ValueError) as err:
             self.get_logger().error(f"observation {msg.step}: {err}")
             return
         self.latest_views = views
+        if st.reinitialised > searched:
+            self.get_logger().warning(f"observation {msg.step}: the track was lost"
+                                      f"{' (warm start)' if warm else ''}; searched again")
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
             return
-        if first and self.tracker.state.light_fit is not None:
+        if st.light_fit is not None and st.light_fit is not self._light_published:
+            self._light_published = st.light_fit
             self.light_pub.publish(self._light_msg(msg.header.stamp))
         scene = self._scene(result, len(views), msg.step, msg.header.stamp)
         self.scene_pub.publish(scene)
+        if self.state_file is not None:
+            try:
+                save_poses(self.state_file, self.tracker.names, result.poses, time.time())
+            except OSError as err:
+                self.get_logger().error(f"cannot keep the estimate in {self.state_file}: {err}",
+                                        throttle_duration_sec=10.0)
         self._publish_overlay(views[0], msg.header)
 
     def _scene(self, result, views: int, step: int, stamp) -> SceneState:

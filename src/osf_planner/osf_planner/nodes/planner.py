@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from geometry_msgs.msg import PointStamped, TwistStamped
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PointStamped, TwistStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
@@ -99,6 +100,8 @@ EPISODE_PARAMETERS = {
     "stamp_tolerance": "a pusher state within this many seconds of a scene's stamp is its",
     "resend_after": "lockstep: the world still showing the planned-from state this long (s) "
                     "after a command means it was lost: send it again",
+    "wait_warning": "lockstep: seconds without a scene of a newer state before the wait is "
+                    "reported",
 }
 COST_PARAMETERS = {
     "final_weight": "weight of the horizon's end",
@@ -138,6 +141,7 @@ class Planner(Node):
         self.episode: PushEpisode | None = None
         self.episode_done = threading.Event()
         self._stale_said = False
+        self._wait_said = False
         self._inbox: queue.Queue = queue.Queue()
         self._closing = threading.Event()
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
@@ -284,6 +288,14 @@ class Planner(Node):
         return latest
 
     def _say_staleness(self, ep: PushEpisode) -> None:
+        waiting = ep.waiting(time.monotonic())
+        if waiting and not self._wait_said:
+            self.get_logger().warning(f"no scene of a newer state for "
+                                      f"{self.timing.wait_warning} s after action {ep.steps}: "
+                                      "waiting (lock-step; is the estimator running?)")
+        elif not waiting and self._wait_said:
+            self.get_logger().info("a scene again: going on")
+        self._wait_said = waiting
         if ep.stale and not self._stale_said:
             self._stale_said = True
             self.get_logger().warning(f"no fresh scene or pusher state for "
@@ -370,8 +382,7 @@ class Planner(Node):
                 return self._result(ep)
             if ep.steps != reported and ep.errors is not None:
                 reported = ep.steps
-                handle.publish_feedback(PushToGoal.Feedback(
-                    step=ep.steps, mean_position_error=float(ep.errors.mean())))
+                handle.publish_feedback(_feedback(ep))
         if ep.success:
             handle.succeed()
         else:
@@ -390,6 +401,16 @@ class Planner(Node):
                                    torch.as_tensor(ep.goal.poses[:, 3:]))
             result.final_orientation_errors = torch.linalg.norm(rot, dim=-1).tolist()
         return result
+
+
+def _feedback(ep: PushEpisode) -> PushToGoal.Feedback:
+    msg = PushToGoal.Feedback(step=ep.steps, mean_position_error=float(ep.errors.mean()))
+    if ep.planned_from is not None:
+        stamp, pusher = ep.planned_from
+        sec = math.floor(stamp)
+        msg.state_stamp = Time(sec=sec, nanosec=min(999_999_999, round((stamp - sec) * 1e9)))
+        msg.pusher_position = Point(x=float(pusher[0]), y=float(pusher[1]), z=float(pusher[2]))
+    return msg
 
 
 def main(args=None):

@@ -55,6 +55,13 @@ class Windows:
         return Windows(poses, pusher, to_heading(self.actions, -a[:, None]), self.bbox_min,
                        self.bbox_max)
 
+    def grown(self, lower: torch.Tensor, upper: torch.Tensor) -> Windows:
+        """Each box grown by ``lower`` below and ``upper`` above (W, N, 3), m: the estimator
+        reads boxes from KiloOSF occupancy, 0.5-1.4 cm larger than the catalogue's, so the
+        dynamics learn to take a box as an outline, not an exact size (ours)."""
+        return Windows(self.poses, self.pusher, self.actions, self.bbox_min - lower,
+                       self.bbox_max + upper)
+
 
 @dataclass
 class Trajectories:

@@ -4,9 +4,10 @@ the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best 
 State errors are measured in the units of one action's typical motion (the training data's
 standard deviation of planar displacement for positions, of yaw change for rotations), so
 positions and orientations weigh alike. Each training window is turned by a random yaw about
-the table's axis (ours, ``turn_scenes``), and windows in which the pusher reaches no object are
-left out (ours, ``reaching``: they carry no gradient). Resumable: a checkpoint after every epoch.
-Console script: ``train_dynamics --preset quick|full``.
+the table's axis (ours, ``turn_scenes``), its boxes grown at random by up to 1.5 cm a side, as
+the estimator's occupancy boxes are (ours, ``box_growth``), and windows in which the pusher
+reaches no object are left out (ours, ``reaching``: they carry no gradient). Resumable: a
+checkpoint after every epoch. Console script: ``train_dynamics --preset quick|full``.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ class TrainPreset:
     learning_rate: float = 3e-4  # appendix section 4
     validation: float = 0.1
     turn_scenes: bool = True    # ours: each training window turned by a random yaw
+    box_growth: float = 0.015   # ours: each box side grown by U(0, this) m, as occupancy boxes
     model: DynamicsConfig = field(default_factory=DynamicsConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -148,6 +150,11 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
             batch = train.subset(order[s:s + preset.batch])
             if preset.turn_scenes:
                 batch = batch.turned(torch.as_tensor(rng.uniform(0, 2 * np.pi, len(batch))))
+            if preset.box_growth > 0:
+                shape = tuple(batch.bbox_min.shape)
+                batch = batch.grown(*(torch.as_tensor(rng.uniform(0, preset.box_growth, shape),
+                                                      dtype=batch.bbox_min.dtype)
+                                      for _ in range(2)))
             loss = rollout_loss(model, batch)
             optimiser.zero_grad()
             loss.backward()

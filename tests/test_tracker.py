@@ -1,0 +1,92 @@
+"""The estimator's loop without ROS: a lost track is searched again, a warm start skips the
+initial search, and the kept estimate a restart reads is checked before use."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from osf_interfaces.arrays import ViewArrays
+from osf_interfaces.calibration_file import load_calibration
+from osf_perception.estimation.pose import PoseSearch
+from osf_perception.estimation.tracker import Tracker, TrackerSettings, save_poses, saved_poses
+from osf_sim_bridge.camera import Light, SimCamera
+from osf_sim_bridge.catalogue import object_spec
+from osf_sim_bridge.scenes import sample_scene
+from osf_sim_bridge.world import World
+
+REPO = Path(__file__).resolve().parents[1]
+NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
+# The node's searches, the initial one cut down as in the perception chain test.
+SETTINGS = TrackerSettings(initial=PoseSearch(sigma=0.2, population=80, iterations=4),
+                           light=None)
+
+
+@pytest.fixture(scope="module")
+def models(quick_models):
+    return [quick_models(n)[0] for n in NAMES]
+
+
+@pytest.fixture(scope="module")
+def rig():
+    """(world, observe(seed) -> (views, true poses)): settled scenes seen by the three
+    calibrated cameras at 128x128 with their masks."""
+    cams = [SimCamera.from_calibration(c).scaled(128, 128)
+            for c in load_calibration(REPO / "calib" / "sim_default.yaml")]
+    world = World()
+
+    def observe(seed):
+        layout = sample_scene(np.random.default_rng(seed), [object_spec(n) for n in NAMES])
+        world.reset(NAMES, layout.poses, layout.pusher_xy)
+        views = []
+        for cam in cams:
+            r = world.render(cam, Light(shadow=False))
+            views.append(ViewArrays(cam.name, r.rgb, r.labels.astype(np.uint8), list(NAMES),
+                                    cam.intrinsics, cam.table_from_camera))
+        return views, world.object_poses()
+
+    yield world, observe
+    world.close()
+
+
+def errors(estimate, truth):
+    return np.linalg.norm(estimate[:, :3] - truth[:, :3], axis=1)
+
+
+def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig):
+    _, observe = rig
+    tracker = Tracker(models, SETTINGS)
+    views, truth = observe(31)
+    assert errors(tracker.update(views).poses, truth).max() < 0.03
+    assert tracker.state.reinitialised == 0
+    views, truth = observe(32)            # the world reset to another scene
+    result = tracker.update(views)
+    assert tracker.state.reinitialised == 1
+    assert errors(result.poses, truth).max() < 0.03
+
+
+def test_a_warm_start_tracks_without_the_initial_search(models, rig):
+    _, observe = rig
+    views, truth = observe(33)
+    first = Tracker(models, SETTINGS).update(views)
+    restarted = Tracker(models, SETTINGS)
+    restarted.warm_start(first.poses)
+    result = restarted.update(views)
+    assert restarted.state.reinitialised == 0
+    assert result.renders < first.renders / 3
+    assert errors(result.poses, truth).max() < 0.03
+    with pytest.raises(ValueError, match="finite poses of shape \\(3, 7\\)"):
+        restarted.warm_start(np.full((3, 7), np.nan))
+
+
+def test_the_kept_estimate_is_used_only_when_fresh_and_of_these_objects(tmp_path):
+    path, poses = tmp_path / "last.json", np.tile([0.1, 0.0, 0.05, 0, 0, 0, 1.0], (3, 1))
+    assert saved_poses(path, NAMES, 30, 100.0)[0] is None
+    save_poses(path, NAMES, poses, now=100.0)
+    kept, why = saved_poses(path, NAMES, 30, 110.0)
+    np.testing.assert_allclose(kept, poses)
+    assert "10.0 s old" in why
+    assert saved_poses(path, NAMES, 30, 131.0)[0] is None
+    assert "other objects" in saved_poses(path, NAMES[:2], 30, 110.0)[1]
+    path.write_text("{not json")
+    assert "unreadable" in saved_poses(path, NAMES, 30, 110.0)[1]
