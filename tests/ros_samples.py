@@ -111,7 +111,11 @@ MESSAGE_TYPES = {
 
 
 def reset_request() -> ResetEpisode.Request:
-    return ResetEpisode.Request(seed=1234, object_names=["003_cracker_box", "006_mustard_bottle"])
+    return ResetEpisode.Request(seed=1234, object_names=["003_cracker_box", "006_mustard_bottle"],
+                                object_poses=[conv.array_to_pose([0.1, -0.05, 0.08, 0, 0, 0, 1]),
+                                              conv.array_to_pose([-0.1, 0.0, 0.09, 0, 0, 0.6,
+                                                                  0.8])],
+                                pusher_position=Point(x=0.2, y=-0.2))
 
 
 def reset_response() -> ResetEpisode.Response:

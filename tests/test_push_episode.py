@@ -81,9 +81,11 @@ def test_lockstep_reports_a_long_wait_for_the_next_scene():
     assert not ep.waiting(50.0)                         # nothing commanded yet
     ep.on_scene(scene(0.0), stamp=1.0, now=2.0)
     assert not ep.waiting(11.0) and ep.waiting(12.5)    # e.g. the estimator died
+    ep.sent(4.0)                                        # planning took 2 s: sent at 4.0
+    assert not ep.waiting(13.5) and ep.waiting(14.5)
     track.add([0.1, 0.0, 0.01], stamp=2.0, now=13.0)
-    ep.on_scene(scene(0.1), stamp=2.0, now=13.0)
-    assert not ep.waiting(13.5)
+    ep.on_scene(scene(0.1), stamp=2.0, now=15.0)
+    assert not ep.waiting(15.5)
 
 
 def test_lockstep_sends_only_planned_commands_and_resends_a_lost_one():

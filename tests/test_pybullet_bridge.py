@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from geometry_msgs.msg import PointStamped, TwistStamped
+from geometry_msgs.msg import Point, PointStamped, TwistStamped
 from sensor_msgs.msg import CameraInfo, Image
 
 from osf_interfaces import conversions as conv
@@ -105,6 +105,26 @@ def test_reset_command_and_observe_round_trip(bridge):
     end = np.array([listener.latest["/pusher/state"].point.x,
                     listener.latest["/pusher/state"].point.y])
     np.testing.assert_allclose(end - start, np.array([0.1, -0.05]) * 50 / 240, atol=0.002)
+    assert proc.proc.poll() is None
+
+
+def test_reset_to_a_given_arrangement(bridge):
+    listener, proc = bridge
+    names = ["003_cracker_box", "010_potted_meat_can"]
+    sampled = conv.scene_to_arrays(listener.reset(5, names).scene)   # settled poses
+    wanted = sampled.poses.copy()
+    wanted[:, 0] += [0.05, -0.04]                                   # moved, still upright
+    request = ResetEpisode.Request(seed=0, object_names=names,
+                                   object_poses=[conv.array_to_pose(p) for p in wanted],
+                                   pusher_position=Point(x=0.25, y=-0.25))
+    answer = call_service(listener.node, listener.reset_client, request)
+    assert answer.success, answer.message
+    placed = conv.scene_to_arrays(answer.scene)
+    np.testing.assert_allclose(placed.poses[:, :3], wanted[:, :3], atol=0.003)
+    np.testing.assert_allclose(placed.pusher_position[:2], [0.25, -0.25], atol=1e-6)
+    request.object_poses = request.object_poses[:1]                 # one pose for two names
+    bad = call_service(listener.node, listener.reset_client, request)
+    assert not bad.success and "one finite pose per object (2)" in bad.message
     assert proc.proc.poll() is None
 
 

@@ -153,6 +153,12 @@ class PushEpisode:
         self._last_stop = now
         return STOP
 
+    def sent(self, now: float) -> None:
+        """The node published the last answer at ``now``: the resend and wait clocks count
+        from here, not from when the scene that was planned from arrived."""
+        if self._command is not None:
+            self._command = (self._command[0], max(self._command[1], now))
+
     def finish(self, success: bool, message: str) -> np.ndarray | None:
         """End the episode; the command that ends it (continuous: stop; lock-step: none, the
         world already waits)."""
@@ -202,9 +208,10 @@ class PushEpisode:
             v = np.asarray(self.policy(poses, pusher, lo, hi, self.steps), dtype=np.float64)
         except (PlanningError, FloatingPointError) as err:
             return self.finish(False, f"planning failed: {err}")
-        self.steps += 1
-        self._planned_stamp = stamp
+        # planned_from before steps: the node's action thread reports both once steps changes
         self.planned_from = (stamp, np.asarray(pusher, dtype=np.float64).copy())
+        self._planned_stamp = stamp
+        self.steps += 1
         self._command = (v, now)
         return v
 

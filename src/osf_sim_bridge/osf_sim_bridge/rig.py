@@ -50,11 +50,22 @@ class SimRig:
     def close(self) -> None:
         self.world.close()
 
-    def reset(self, seed: int, names: list[str]) -> RigState:
-        """A fresh scene of ``names`` drawn with ``seed``; the same seed gives the same scene."""
+    def reset(self, seed: int, names: list[str], poses=None, pusher_xy=None) -> RigState:
+        """A fresh scene of ``names`` drawn with ``seed`` (the same seed gives the same scene),
+        or placed at ``poses`` (N, 7) with the pusher at ``pusher_xy``, then settled."""
         if not names:
             raise ValueError("an episode needs at least one object")
         specs = [object_spec(n, self.ycb_root) for n in names]  # unknown names fail here
+        if poses is not None:
+            poses = np.asarray(poses, dtype=np.float64)
+            pusher_xy = np.asarray(pusher_xy, dtype=np.float64).reshape(-1)[:2]
+            if poses.shape != (len(names), 7) or not np.all(np.isfinite(poses)):
+                raise ValueError(f"a given arrangement needs one finite pose per object "
+                                 f"({len(names)}), got shape {poses.shape}")
+            if pusher_xy.shape != (2,) or not np.all(np.isfinite(pusher_xy)):
+                raise ValueError("a given arrangement needs a finite pusher position")
+            self.world.reset(list(names), poses, pusher_xy)
+            return self.state()
         clear = None
         if self._arm_kinematics is not None:
             q = self.world.arm_controller.desired(self.world.time)[0]

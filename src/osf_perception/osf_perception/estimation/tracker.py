@@ -49,7 +49,7 @@ class TrackerSettings:
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
     min_mask_pixels: int = 20
-    lost_after: float | None = 0.6   # mean (1 - IoU) per object; None: never re-initialise
+    lost_after: float | None = 0.3   # mean (1 - IoU) per object; None: never re-initialise
 
 
 @dataclass

@@ -51,7 +51,7 @@ class EstimatorSettings:
     background_dir: str = ""
     cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
     seed: int = 0
-    lost_after: float = 0.6
+    lost_after: float = 0.3
     state_file: str = ""
     warm_start_age: float = 30.0
 

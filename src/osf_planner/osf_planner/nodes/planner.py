@@ -197,6 +197,8 @@ class Planner(Node):
         ep = self.episode
         if v is not None:
             self._publish(v)
+            if ep is not None:
+                ep.sent(time.monotonic())   # after the planning the command waited for
         if ep is not None and ep.done and not self.episode_done.is_set():
             self.episode_done.set()
             self.get_logger().info(f"episode ended: {ep.message}")
@@ -380,7 +382,7 @@ class Planner(Node):
                 self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
                 handle.canceled()
                 return self._result(ep)
-            if ep.steps != reported and ep.errors is not None:
+            if ep.steps != reported and ep.steps > 0:     # after each planned action
                 reported = ep.steps
                 handle.publish_feedback(_feedback(ep))
         if ep.success:

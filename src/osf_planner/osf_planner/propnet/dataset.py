@@ -123,9 +123,10 @@ def normalisation(train: Trajectories, pusher_radius: float, pusher_height: floa
         torch.as_tensor(train.actions, dtype=torch.float32).reshape(j * t, 2),
         torch.as_tensor(train.bbox_min, dtype=torch.float32).repeat_interleave(t, 0),
         torch.as_tensor(train.bbox_max, dtype=torch.float32).repeat_interleave(t, 0),
-        pusher_box(pusher_radius, pusher_height)).reshape(-1, 16)
+        pusher_box(pusher_radius, pusher_height))
     after = torch.as_tensor(train.poses[:, 1:], dtype=torch.float32).reshape(j * t, n, 7)
     motion = heading_motion(torch.cat([after[..., :3] - flat[..., :3],
                                        rotation_between(after[..., 3:], flat[..., 3:])], -1),
-                            yaw_of(flat[..., 3:])).reshape(-1, 6)
+                            yaw_of(feats[:, :-1, 3:7])).reshape(-1, 6)
+    feats = feats.reshape(-1, 16)
     return feats.mean(0), feats.std(0), motion.mean(0), motion.std(0)

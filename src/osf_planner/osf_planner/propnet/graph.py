@@ -1,16 +1,21 @@
 """The scene as a graph: one node per object plus one for the pusher, edges between near nodes.
 
 Node input (appendix section 4): the node's pose, the pusher's action, an is-pusher flag and the
-node's bounding box (min and max, object frame). The pusher's node has the identity orientation
-and the pusher cylinder's box. Edges join two nodes whose planar centre distance is below half
-the sum of their largest bbox sides plus 0.03 m (our reading of "the largest axis of the
-axis-aligned bounding box of both objects plus epsilon": two boxes closer than that may touch
-within one action). Everything is batched over B scenes with a fixed node count.
+node's bounding box (min and max, object frame); the orientation up to the box's half-turn
+symmetry about its vertical (ours, ``box_orientation``). The pusher's node has the identity
+orientation and the pusher cylinder's box. Edges join two nodes whose planar centre distance is
+below half the sum of their largest bbox sides plus 0.03 m (our reading of "the largest axis of
+the axis-aligned bounding box of both objects plus epsilon": two boxes closer than that may
+touch within one action). Everything is batched over B scenes with a fixed node count.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
+
+from osf_planner.propnet.rotations import quat_multiply, yaw_of
 
 EDGE_MARGIN = 0.03            # appendix section 4: epsilon
 NODE_FEATURES = 16            # position 3, quaternion 4, action 2, is-pusher 1, bbox 3 + 3
@@ -26,6 +31,33 @@ def canonical(quat: torch.Tensor) -> torch.Tensor:
     return torch.where(quat[..., 3:4] < 0, -quat, quat)
 
 
+LEVEL_WITHIN = math.radians(15)  # a box tilted less than this from face-down is taken as resting
+
+
+def _yaw_only(quat: torch.Tensor) -> torch.Tensor:
+    half = yaw_of(quat) / 2
+    zero = torch.zeros_like(half)
+    return torch.stack([zero, zero, torch.sin(half), torch.cos(half)], -1)
+
+
+def box_orientation(quat: torch.Tensor) -> torch.Tensor:
+    """The orientation the network sees (ours). The network knows an object only by its box,
+    and a box on a table rests on a face: an estimate tilted a few degrees from upright (or
+    from upside down, the same box) is levelled to its heading, and of the two headings a half
+    turn apart, which leave the box as it was, the one within [-pi/2, pi/2] is kept. The
+    estimator returns a can or a bottle either way round and some degrees off upright (their
+    silhouettes match both ways); fed those raw quaternions, out of the distribution of the
+    settled training scenes, quick dynamics pushed nothing at all (benchmarks/README)."""
+    x, y = quat[..., 0], quat[..., 1]
+    up = 1 - 2 * (x * x + y * y)                      # the box's own z axis, upward part
+    flipped = quat_multiply(quat, torch.tensor([1.0, 0.0, 0.0, 0.0]).expand_as(quat))
+    level = math.cos(LEVEL_WITHIN)
+    quat = torch.where((up > level)[..., None], _yaw_only(quat),
+                       torch.where((up < -level)[..., None], _yaw_only(flipped), quat))
+    turned = quat_multiply(quat, torch.tensor([0.0, 0.0, 1.0, 0.0]).expand_as(quat))
+    return canonical(torch.where(yaw_of(quat).abs()[..., None] > math.pi / 2, turned, quat))
+
+
 def node_features(poses: torch.Tensor, pusher: torch.Tensor, action: torch.Tensor,
                   bbox_min: torch.Tensor, bbox_max: torch.Tensor,
                   pusher_bbox: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
@@ -35,7 +67,7 @@ def node_features(poses: torch.Tensor, pusher: torch.Tensor, action: torch.Tenso
     b, n = poses.shape[:2]
     identity = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(b, 1, 4)
     pose = torch.cat([torch.cat([poses[..., :3], pusher[:, None]], 1),
-                      torch.cat([canonical(poses[..., 3:]), identity], 1)], -1)
+                      torch.cat([box_orientation(poses[..., 3:]), identity], 1)], -1)
     act = action[:, None].expand(b, n + 1, 2)
     flag = torch.zeros(b, n + 1, 1)
     flag[:, n] = 1.0

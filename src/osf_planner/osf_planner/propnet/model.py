@@ -39,7 +39,7 @@ from osf_planner.propnet.rotations import (
     yaw_of,
 )
 
-FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 2     # 2: heading frames
+FILE_FORMAT, FILE_VERSION = "osf-push/propnet", 3     # 2: heading frames; 3: box orientation
 OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of a metre
 ACTION_SCALE = 0.3   # m/s: the action bound
 EDGE_GEOMETRY = 8    # offset in the table frame (3) and in the receiver's heading frame (3),
@@ -140,7 +140,8 @@ class PropNetDynamics(nn.Module):
         if active.numel():
             motion = self.motion(feats[active], adj[active])
             local = local.index_copy(0, active, motion * self.motion_std + self.motion_mean)
-        real = from_heading_motion(local, yaw_of(poses[..., 3:])) * moving[..., None]
+        heading = yaw_of(feats[:, :-1, 3:7])          # of the orientation the network saw
+        real = from_heading_motion(local, heading) * moving[..., None]
         position = poses[..., :3] + real[..., :3]
         quat = quat_multiply(rotvec_to_quat(real[..., 3:]), poses[..., 3:])
         quat = quat / torch.linalg.norm(quat, dim=-1, keepdim=True)

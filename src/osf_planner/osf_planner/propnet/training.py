@@ -3,11 +3,12 @@ the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best 
 
 State errors are measured in the units of one action's typical motion (the training data's
 standard deviation of planar displacement for positions, of yaw change for rotations), so
-positions and orientations weigh alike. Each training window is turned by a random yaw about
-the table's axis (ours, ``turn_scenes``), its boxes grown at random by up to 1.5 cm a side, as
-the estimator's occupancy boxes are (ours, ``box_growth``), and windows in which the pusher
-reaches no object are left out (ours, ``reaching``: they carry no gradient). Resumable: a
-checkpoint after every epoch. Console script: ``train_dynamics --preset quick|full``.
+positions and orientations weigh alike. Each training window is turned by a random yaw about the
+table's axis (ours, ``turn_scenes``), optionally its boxes grown at random, as the estimator's
+occupancy boxes are larger than the catalogue's (ours, ``box_growth``; off: no gain measured),
+and windows in which the pusher reaches no object are left out (ours, ``reaching``: they carry
+no gradient). Resumable: a checkpoint after every epoch. Console script: ``train_dynamics
+--preset quick|full``.
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ class TrainPreset:
     learning_rate: float = 3e-4  # appendix section 4
     validation: float = 0.1
     turn_scenes: bool = True    # ours: each training window turned by a random yaw
-    box_growth: float = 0.015   # ours: each box side grown by U(0, this) m, as occupancy boxes
+    box_growth: float = 0.0     # ours, off: each box side grown by U(0, this) m at training,
+                                # as occupancy boxes are (0.015 gave no gain, benchmarks/README)
     model: DynamicsConfig = field(default_factory=DynamicsConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
     world: WorldConfig = field(default_factory=WorldConfig)

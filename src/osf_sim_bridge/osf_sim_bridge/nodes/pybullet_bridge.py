@@ -177,14 +177,22 @@ class PyBulletBridge(Node):
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
         names = list(request.object_names) or list(self.settings.objects)
         try:
-            state = self.rig.reset(int(request.seed), names)
-        except (KeyError, ValueError, RuntimeError) as err:
+            poses = pusher = None
+            if request.object_poses:
+                poses = [conv.pose_to_array(p, f"object_poses[{i}]")
+                         for i, p in enumerate(request.object_poses)]
+                p = request.pusher_position
+                pusher = [p.x, p.y]
+            state = self.rig.reset(int(request.seed), names, poses, pusher)
+        except (KeyError, ValueError, RuntimeError, conv.ConversionError) as err:
             response.success, response.message = False, str(err).strip("'\"")
             self.get_logger().warning(f"reset refused: {response.message}")
             return response
         self._command, self._command_time = np.zeros(2), -math.inf
         stamp = self._publish_observation()
-        response.success, response.message = True, f"episode reset with seed {request.seed}"
+        response.success, response.message = True, (
+            "episode reset to the given arrangement" if request.object_poses
+            else f"episode reset with seed {request.seed}")
         response.scene = self._scene_msg(state, stamp)
         return response
 

@@ -1,0 +1,315 @@
+"""Closed loop with perception in the loop, through the whole node graph: the paper's headline.
+
+The same trials as ``planning.py`` (``osf_bringup.trials.sample_task``, task seeds 0..N-1: goal
+and start drawn independently and settled), each placed in the running graph by the bridge's
+reset to a given arrangement, 50 actions, the error measured on the simulator's ground truth:
+
+- ``perception``: ``graphs/sim_perception.yaml`` (bridge in lock-step at 640x480 -> camera_ingest
+  -> estimator with the full KiloOSF models -> planner with the full dynamics);
+- ``ground_truth``: ``graphs/sim_ground_truth.yaml``, the same trials, the peer of this run;
+- ``open_loop``: the perception graph, the planner planning once from the initial estimate;
+- ``objects_2``, ``objects_4``: the perception graph with 2 and 4 objects (400 samples, the
+  appendix), 10 trials each.
+
+Time per action is split, on this client's clock, into render (command seen -> the world's new
+pusher state), ingest (-> its observation), estimate (-> the scene of that state) and plan (->
+the next command). Every trial is saved under the cache as it ends, keyed by a digest of the
+code, the models and the settings, so an interrupted run resumes.
+Targets (issue 15): perception <= 0.04 m (half the paper's 0.078 m), within 1.3x of ground
+truth, <= 2.0 s per action.
+Usage: source tools/env.sh && python benchmarks/closed_loop.py [--trials 30] [--modes ...]
+       [--kiloosf full] [--dynamics full]
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from action_msgs.msg import GoalStatus
+from geometry_msgs.msg import Point, PointStamped, TwistStamped
+from rclpy.action import ActionClient
+from rclpy.node import Node
+from tqdm import tqdm
+
+from osf_bringup.graph import GraphFile
+from osf_bringup.launcher import Launcher
+from osf_bringup.trials import sample_task
+from osf_common.atomic import atomic_write_json
+from osf_common.cache import default_cache_dir
+from osf_common.nodes import replies
+from osf_common.share import installed_file
+from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
+from osf_interfaces import conversions as conv
+from osf_interfaces.action import PushToGoal
+from osf_interfaces.msg import Observation, SceneState
+from osf_interfaces.srv import ResetEpisode
+from osf_perception.kiloosf.model import KiloOSF, ModelFileError
+from osf_perception.kiloosf.model import model_path as kiloosf_path
+from osf_planner.mppi import samples_for
+from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
+from osf_planner.push_planner import position_errors
+from osf_sim_bridge.world import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_results  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
+FOURTH_OBJECT = "004_sugar_box"
+MODES = ("perception", "ground_truth", "open_loop", "objects_2", "objects_4")
+
+
+def mode_objects(mode: str) -> list[str]:
+    return {"objects_2": list(TASK_OBJECTS[:2]),
+            "objects_4": [*TASK_OBJECTS, FOURTH_OBJECT]}.get(mode, list(TASK_OBJECTS))
+
+
+def code_digest() -> str:
+    """Of every source, config and graph file the graph runs, and this script."""
+    h = hashlib.sha1()
+    files = sorted(p for p in (REPO / "src").rglob("*")
+                   if p.suffix in {".py", ".yaml", ".xml", ".msg", ".srv", ".action"})
+    for path in [*files, Path(__file__)]:
+        h.update(str(path.relative_to(REPO)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def file_digest(path: Path) -> str:
+    return hashlib.sha1(Path(path).read_bytes()).hexdigest()[:12]
+
+
+class Client(Node):
+    """Resets the world, sends goals, and times each action's stages from what it hears."""
+
+    def __init__(self, truth_topic: str):
+        super().__init__("closed_loop_benchmark")
+        self.truth: list[SceneState] = []
+        self.events: list[tuple[str, float, float]] = []   # (kind, stamp, received)
+        self.create_subscription(SceneState, truth_topic, self.truth.append, 50)
+        self._note(TwistStamped, "/pusher/cmd_vel", "command")
+        self._note(PointStamped, "/pusher/state", "state")
+        self._note(Observation, "/osf/observation", "observation")
+        self._note(SceneState, "/osf/scene", "scene")
+        self.reset_client = self.create_client(ResetEpisode, "/sim/reset_episode")
+        self.action = ActionClient(self, PushToGoal, "/osf/push_to_goal")
+
+    def _note(self, msg_type, topic, kind):
+        def callback(msg):
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            self.events.append((kind, stamp, time.monotonic()))
+        self.create_subscription(msg_type, topic, callback, 50)
+
+    def spin_until(self, predicate, timeout: float, what: str, launcher: Launcher) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            rclpy.spin_once(self, timeout_sec=0.05)
+            launcher.poll()
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no {what} within {timeout:.0f} s (see {launcher.logs}/)")
+
+    def place(self, names, start: np.ndarray, pusher_xy, launcher) -> tuple[SceneState, float]:
+        request = ResetEpisode.Request(object_names=names,
+                                       object_poses=[conv.array_to_pose(p) for p in start],
+                                       pusher_position=Point(x=float(pusher_xy[0]),
+                                                             y=float(pusher_xy[1])))
+        answer = replies.call_service(self, self.reset_client, request, timeout=120, attempt=30)
+        if not answer.success:
+            raise RuntimeError(f"the bridge refused the arrangement: {answer.message}")
+        stamp = answer.scene.header.stamp.sec + answer.scene.header.stamp.nanosec * 1e-9
+        return answer.scene, stamp
+
+    def push(self, goal: conv.SceneArrays, actions: int, launcher) -> PushToGoal.Result:
+        handle = replies.send_goal(self, self.action, PushToGoal.Goal(
+            goal=conv.arrays_to_scene(goal), max_steps=actions), timeout=60)
+        if not handle.accepted:
+            raise RuntimeError("the planner rejected the goal")
+        self.spin_until(lambda: handle.status in ENDED, 60 * actions, "end of the episode",
+                        launcher)
+        return replies.action_result(self, handle, timeout=60).result
+
+
+def stage_seconds(events, since: float) -> dict[str, list[float]]:
+    """Per action: render, ingest, estimate, plan (s), from the events after ``since``."""
+    ev = [e for e in events if e[2] >= since]
+    first = {}
+    for kind, stamp, received in ev:
+        first.setdefault((kind, round(stamp, 6)), received)
+    out = {"render": [], "ingest": [], "estimate": [], "plan": [], "action": []}
+    commands = [r for k, _, r in ev if k == "command"]
+    states = sorted({(r, s) for (k, s), r in first.items() if k == "state"})
+    for c0, c1 in zip(commands, commands[1:], strict=False):
+        after = [(r, s) for r, s in states if r > c0]
+        if not after:
+            continue
+        t_state, stamp = after[0]
+        t_obs = first.get(("observation", stamp))
+        t_scene = first.get(("scene", stamp))
+        out["render"].append(t_state - c0)
+        if t_obs is not None and t_scene is not None:
+            out["ingest"].append(t_obs - t_state)
+            out["estimate"].append(t_scene - t_obs)
+            out["plan"].append(c1 - t_scene)
+        out["action"].append(c1 - c0)
+    return out
+
+
+def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
+    perception = mode != "ground_truth"
+    graph = "sim_perception.yaml" if perception else "sim_ground_truth.yaml"
+    planner = {"model_path": str(model_path(cache, args.dynamics)), "seed": 0,
+               "samples": samples_for(len(names)),
+               "mode": "open_loop" if mode == "open_loop" else "closed_loop"}
+    overrides = {"bridge": {"objects": names}, "planner": planner}
+    if perception:
+        overrides["estimator"] = {"objects": names, "preset": args.kiloosf, "state_file": ""}
+    launcher = Launcher(GraphFile.load(installed_file("osf_bringup", "graphs/" + graph),
+                                       overrides), logs,
+                        env={"ROS_DOMAIN_ID": str(args.domain_id)})
+    return launcher.start()
+
+
+def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dict]:
+    names = mode_objects(mode)
+    store.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in range(trials) if not (store / f"trial_{s:03d}.json").exists()]
+    if todo:
+        tasks = {}
+        with World() as world:
+            for seed in todo:
+                goal = sample_task(world, seed, names)
+                tasks[seed] = (goal, world.object_poses(), world.pusher_position()[:2])
+        rclpy.init()
+        # On ground truth the bridge's /sim/ground_truth is remapped onto /osf/scene.
+        client = Client("/osf/scene" if mode == "ground_truth" else "/sim/ground_truth")
+        launcher = start_graph(mode, names, args, cache, store / "logs")
+        try:
+            client.spin_until(lambda: client.reset_client.service_is_ready()
+                              and client.action.server_is_ready(), 300, "graph", launcher)
+            for seed in tqdm(todo, desc=mode, unit="trial"):
+                record = run_trial(client, launcher, names, seed, *tasks[seed], args.actions,
+                                   perception=mode != "ground_truth")
+                atomic_write_json(store / f"trial_{seed:03d}.json", record)
+        finally:
+            launcher.stop()
+            client.destroy_node()
+            rclpy.try_shutdown()
+    return [json.loads((store / f"trial_{s:03d}.json").read_text()) for s in range(trials)]
+
+
+def run_trial(client: Client, launcher, names, seed, goal, start, pusher_xy, actions,
+              perception: bool) -> dict:
+    scene, stamp = client.place(names, start, pusher_xy, launcher)
+    placed = conv.scene_to_arrays(scene)
+    if perception:   # the estimate of the start state, before the clock of the episode runs
+        t0 = time.monotonic()
+        client.spin_until(lambda: any(k == "scene" and abs(s - stamp) < 1e-6
+                                      for k, s, _ in client.events), 600,
+                          "estimate of the start scene", launcher)
+        first_estimate = time.monotonic() - t0
+    since = time.monotonic()
+    goal_scene = conv.SceneArrays(names, goal, placed.bbox_min, placed.bbox_max,
+                                  np.ones(len(names)))
+    result = client.push(goal_scene, actions, launcher)
+    seconds = time.monotonic() - since
+    client.spin_until(lambda: client.truth and client.truth[-1].step >= placed.step
+                      + result.steps, 30, "the world's last state", launcher)
+    end = conv.scene_to_arrays(client.truth[-1])
+    idx = [end.names.index(n) for n in names]
+    record = {"seed": seed, "objects": names, "steps": int(result.steps),
+              "initial": float(position_errors(placed.poses, goal).mean()),
+              "final": float(position_errors(end.poses[idx], goal).mean()),
+              "seconds": seconds, "stages": stage_seconds(client.events, since)}
+    if perception:
+        record["first_estimate_s"] = first_estimate
+    client.events.clear()
+    client.truth[:-1] = []
+    return record
+
+
+def standard_error(a: np.ndarray) -> float:
+    return float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
+
+
+def figures_of(records: list[dict]) -> dict:
+    final = np.array([r["final"] for r in records])
+    initial = np.array([r["initial"] for r in records])
+    actions = [t for r in records for t in r["stages"]["action"]]
+    out = {"trials": len(records), "final_pos_err_m_mean": float(final.mean()),
+           "final_pos_err_m_se": standard_error(final),
+           "initial_pos_err_m_mean": float(initial.mean()),
+           "initial_pos_err_m_se": standard_error(initial),
+           "s_per_action_median": statistics.median(actions) if actions else None}
+    for stage in ("render", "ingest", "estimate", "plan"):
+        values = [t for r in records for t in r["stages"][stage]]
+        out[f"{stage}_s_median"] = statistics.median(values) if values else None
+    firsts = [r["first_estimate_s"] for r in records if "first_estimate_s" in r]
+    if firsts:
+        out["first_estimate_s_median"] = statistics.median(firsts)
+    return out
+
+
+def check_models(args, cache: Path) -> dict:
+    """The digests of the models the run uses; a clear error naming the training command when
+    one is missing."""
+    try:
+        PropNetDynamics.load(model_path(cache, args.dynamics))
+    except DynamicsFileError as err:
+        sys.exit(f"closed_loop: {err}\n  train it: train_dynamics --preset {args.dynamics}")
+    digests = {"dynamics": file_digest(model_path(cache, args.dynamics))}
+    for name in sorted({n for m in args.modes for n in mode_objects(m)} if any(
+            m != "ground_truth" for m in args.modes) else []):
+        path = kiloosf_path(cache, name, args.kiloosf)
+        try:
+            KiloOSF.load(path, name)
+        except ModelFileError as err:
+            sys.exit(f"closed_loop: {err}\n  train it: train_kiloosf --preset {args.kiloosf} "
+                     f"--object {name}")
+        digests[name] = file_digest(path)
+    return digests
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--trials", type=int, default=30, help="trials of the 3-object modes")
+    p.add_argument("--trials-other", type=int, default=10, help="trials with 2 and 4 objects")
+    p.add_argument("--actions", type=int, default=EPISODE_ACTIONS)
+    p.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    p.add_argument("--kiloosf", default="full", choices=("quick", "full"))
+    p.add_argument("--dynamics", default="full", choices=("quick", "full"))
+    p.add_argument("--domain-id", type=int, default=77)
+    args = p.parse_args()
+    cache = default_cache_dir()
+    settings = {"code": code_digest(), "models": check_models(args, cache),
+                "actions": args.actions, "kiloosf": args.kiloosf, "dynamics": args.dynamics}
+    key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    root = cache / "benchmarks" / "closed_loop" / key
+    figures = {}
+    for mode in args.modes:
+        trials = args.trials if mode in ("perception", "ground_truth", "open_loop") \
+            else args.trials_other
+        figures[mode] = figures_of(run_mode(mode, trials, args, cache, root / mode))
+    if "perception" in figures and "ground_truth" in figures:
+        figures["perception_over_ground_truth"] = (
+            figures["perception"]["final_pos_err_m_mean"]
+            / figures["ground_truth"]["final_pos_err_m_mean"])
+    if "perception" in figures:
+        figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
+    write_results("closed_loop", figures, {
+        "settings": settings, "key": key, "store": str(root),
+        "targets": {"perception.final_pos_err_m_mean": 0.04, "perception_over_ground_truth": 1.3,
+                    "s_per_action_median": 2.0},
+        "paper": {"perception.final_pos_err_m_mean": 0.078, "se": 0.0056}})
+
+
+if __name__ == "__main__":
+    main()
