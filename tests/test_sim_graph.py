@@ -3,9 +3,9 @@ runner (bridge in lock-step with its cameras at 640x480 -> camera_ingest -> esti
 planner), quick models trained by this session, judged on the simulator's ground truth.
 
 The test sits between the ingest and the estimator and drops one observation on purpose: the
-episode must not stall on it. In the last episode it kills the estimator: the planner waits
+episode must not stall on it. In the second episode it kills the estimator: the planner waits
 (lock-step) and says so, the runner restarts the estimator, which warm-starts from its last
-estimate, and the episode goes on to its end."""
+estimate, and the episode goes on to its end; the third runs on the restarted estimator."""
 
 import os
 import signal
@@ -55,8 +55,9 @@ def graph_file(tmp_path, quick_models, dynamics_cache):
                       "initial.population": 80, "initial.iterations": 4,
                       "light.population": 12, "light.iterations": 2,
                       "state_file": str(tmp_path / "last_scene.json")},
+        # MPPI cut to what an 8-action push needs (the appendix's 800 x 30 plans 4x longer)
         "planner": {"model_path": str(model_path(dynamics_cache, "quick")),
-                    "wait_warning": 2.0},
+                    "samples": 400, "horizon": 15, "wait_warning": 2.0},
     }
     return GraphFile.load(path, overrides)
 
@@ -157,6 +158,11 @@ def run_episode(node, watcher, launcher, reset, action, seed, drop=False, kill_a
         np.testing.assert_allclose(used, world, atol=1e-9)
         np.testing.assert_allclose(used, conv.scene_to_arrays(
             watcher.truth_at(stamp)).pusher_position, atol=1e-9)
+    if kill_after is not None:    # the restarted estimator went on from its kept estimate
+        _, restart, after = launcher.log_path("estimator").read_text().partition(
+            "--- restart 1 ---")
+        assert restart, "the estimator was not restarted"
+        assert "warm start from" in after and "the track was lost" not in after, after[-3000:]
     return (np.linalg.norm(start.poses[:, :2] - goal.poses[:, :2], axis=1).mean(),
             np.linalg.norm(end.poses[:, :2] - goal.poses[:, :2], axis=1).mean())
 
@@ -178,7 +184,7 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
                    and not launcher.poll(), 120, "the bridge and the planner")
         for i, seed in enumerate(SEEDS):
             report[seed] = run_episode(node, watcher, launcher, reset, action, seed,
-                                       drop=i == 0, kill_after=3 if i == 2 else None)
+                                       drop=i == 0, kill_after=3 if i == 1 else None)
         assert all(after < before for before, after in report.values()), report
         assert watcher.dropped == 1
         assert watcher.camera_info is not None
@@ -190,9 +196,6 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
         print("episodes, seed: (mean error before, after):", report)
     assert all(c == 0 for c in codes.values()), codes
     log = (tmp_path / "logs" / "estimator.log").read_text()
-    before, restart, after = log.partition("--- restart 1 ---")
-    assert restart, "the estimator was not restarted"
-    assert before.count("the track was lost") >= len(SEEDS) - 2, before[-3000:]
-    assert "warm start from" in after and "the track was lost" not in after, after[-3000:]
+    assert log.count("the track was lost") >= len(SEEDS) - 1, log[-3000:]   # each reset
     planner = (tmp_path / "logs" / "planner.log").read_text()
     assert "waiting (lock-step; is the estimator running?)" in planner, planner[-3000:]

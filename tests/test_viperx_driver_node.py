@@ -103,7 +103,10 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     assert 0.9 * np.linalg.norm(v) < travelled < 1.4 * np.linalg.norm(v)
     steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
     last_motion = stamps[1:][steps > 1e-4].max()
-    assert last_motion - last_command < 0.3  # the watchdog stopped the arm
+    # The watchdog (0.2 s) stopped the arm: without it the arm would move on for the whole
+    # second. Receipt times carry this process's own delays (0.302 s seen on a loaded run), so
+    # the bound is on the behaviour, not the speed (benchmarks/driver.py times it).
+    assert last_motion - last_command < 0.6
     # Stopping the node parks the arm in the sleep pose, slowly.
     assert proc.stop(timeout=30) == 0
     spin_until(arm.node, lambda: arm.joints is not None and np.abs(
