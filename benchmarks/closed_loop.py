@@ -104,7 +104,7 @@ class Client(Node):
 
     def _note(self, msg_type, topic, kind):
         def callback(msg):
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            stamp = conv.time_to_seconds(msg.header.stamp)
             self.events.append((kind, stamp, time.monotonic()))
         self.create_subscription(msg_type, topic, callback, 50)
 
@@ -124,7 +124,7 @@ class Client(Node):
         answer = replies.call_service(self, self.reset_client, request, timeout=120, attempt=30)
         if not answer.success:
             raise RuntimeError(f"the bridge refused the arrangement: {answer.message}")
-        stamp = answer.scene.header.stamp.sec + answer.scene.header.stamp.nanosec * 1e-9
+        stamp = conv.time_to_seconds(answer.scene.header.stamp)
         return answer.scene, stamp
 
     def push(self, goal: conv.SceneArrays, actions: int, launcher) -> PushToGoal.Result:

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CameraInfo, Image
 
 from osf_interfaces import conversions as conv
@@ -215,3 +216,10 @@ def test_light_round_trip_and_refusals():
     assert (back.intensity, back.loss) == (1.2, 0.004)
     with pytest.raises(conv.ConversionError, match="light estimate holds NaN"):
         conv.LightArrays([np.nan, 0, 1], [0, 0, 0])
+
+
+def test_stamps_round_trip_through_seconds():
+    for sec, nanosec in ((1797347059, 100355891), (1797347059, 999_999_999), (3, 0)):
+        t = conv.seconds_to_time(conv.time_to_seconds(Time(sec=sec, nanosec=nanosec)))
+        assert abs((t.sec - sec) * 1e9 + t.nanosec - nanosec) < 500   # float64: ~0.2 us
+        assert 0 <= t.nanosec <= 999_999_999

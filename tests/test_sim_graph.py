@@ -35,12 +35,8 @@ DROP = 3          # the relay drops the 3rd observation of the first episode
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 
 
-def seconds(t) -> float:
-    return t.sec + t.nanosec * 1e-9
-
-
 def stamp_of(msg) -> float:
-    return seconds(msg.header.stamp)
+    return conv.time_to_seconds(msg.header.stamp)
 
 
 def graph_file(tmp_path, quick_models, dynamics_cache):
@@ -152,7 +148,7 @@ def run_episode(node, watcher, launcher, reset, action, seed, drop=False, kill_a
     # Every action was planned from the pusher where the world had it in that state.
     assert len({f.step for f in feedback}) >= ACTIONS - 1
     for f in feedback:
-        stamp = seconds(f.state_stamp)
+        stamp = conv.time_to_seconds(f.state_stamp)
         used = np.array([f.pusher_position.x, f.pusher_position.y, f.pusher_position.z])
         world = next(p for s, p in watcher.pusher.items() if abs(s - stamp) < 1e-6)
         np.testing.assert_allclose(used, world, atol=1e-9)

@@ -11,6 +11,7 @@ types and the pose convention are those of ``osf_interfaces.arrays``, re-exporte
 from __future__ import annotations
 
 import array
+import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -297,6 +298,16 @@ def arrays_to_scene(scene: SceneArrays, stamp: Time | None = None) -> SceneState
 
 
 # --- the pusher ---------------------------------------------------------------------------------
+
+
+def time_to_seconds(t: Time) -> float:
+    """A stamp as float seconds (what the episode logic and the benchmarks compare)."""
+    return t.sec + t.nanosec * 1e-9
+
+
+def seconds_to_time(seconds: float) -> Time:
+    sec = math.floor(seconds)
+    return Time(sec=sec, nanosec=min(999_999_999, round((seconds - sec) * 1e9)))
 
 
 def _check_frame(header: Header, what: str) -> None:

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PointStamped, TwistStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -210,7 +209,7 @@ class Planner(Node):
         except conv.ConversionError as err:
             self.get_logger().error(f"ignoring scene: {err}", throttle_duration_sec=5.0)
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = conv.time_to_seconds(msg.header.stamp)
         self._inbox.put(("scene", (scene, stamp), time.monotonic()))
 
     def _on_pusher(self, msg: PointStamped) -> None:
@@ -219,7 +218,7 @@ class Planner(Node):
         except conv.ConversionError as err:
             self.get_logger().error(f"ignoring pusher state: {err}", throttle_duration_sec=5.0)
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = conv.time_to_seconds(msg.header.stamp)
         self._inbox.put(("pusher", (position, stamp), time.monotonic()))
 
     def _watchdog(self) -> None:
@@ -409,8 +408,7 @@ def _feedback(ep: PushEpisode) -> PushToGoal.Feedback:
     msg = PushToGoal.Feedback(step=ep.steps, mean_position_error=float(ep.errors.mean()))
     if ep.planned_from is not None:
         stamp, pusher = ep.planned_from
-        sec = math.floor(stamp)
-        msg.state_stamp = Time(sec=sec, nanosec=min(999_999_999, round((stamp - sec) * 1e9)))
+        msg.state_stamp = conv.seconds_to_time(stamp)
         msg.pusher_position = Point(x=float(pusher[0]), y=float(pusher[1]), z=float(pusher[2]))
     return msg
 
