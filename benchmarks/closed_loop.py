@@ -72,11 +72,18 @@ def mode_objects(mode: str) -> list[str]:
             "objects_4": [*TASK_OBJECTS, FOURTH_OBJECT]}.get(mode, list(TASK_OBJECTS))
 
 
+# What the benchmark's graphs run: every package but the arm's driver, and of the bringup only
+# the runner, the trials and the graph files (not push_demo nor its shipped weights).
+NOT_RUN = ("src/osf_viperx/", "src/osf_bringup/osf_bringup/nodes/",
+           "src/osf_bringup/osf_bringup/demo.py", "src/osf_bringup/osf_bringup/weights.py")
+
+
 def code_digest() -> str:
     """Of every source, config and graph file the graph runs, and this script."""
     h = hashlib.sha1()
     files = sorted(p for p in (REPO / "src").rglob("*")
-                   if p.suffix in {".py", ".yaml", ".xml", ".msg", ".srv", ".action"})
+                   if p.suffix in {".py", ".yaml", ".xml", ".msg", ".srv", ".action"}
+                   and not str(p.relative_to(REPO)).startswith(NOT_RUN))
     for path in [*files, Path(__file__)]:
         h.update(str(path.relative_to(REPO)).encode())
         h.update(path.read_bytes())

@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/graphs", glob("graphs/*.yaml")),
+        ("share/" + package_name + "/weights", glob("weights/*")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

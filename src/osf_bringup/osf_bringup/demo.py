@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from osf_bringup.weights import install_shipped
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError
 from osf_perception.kiloosf.model import model_path as kiloosf_path
 from osf_perception.kiloosf.training import PRESETS as KILOOSF_PRESETS
@@ -22,32 +23,42 @@ from osf_sim_bridge.world import World
 GOAL_SEED_OFFSET = 10_000   # the goal's scene seed, apart from the start's
 
 
-def choose_dynamics(cache: Path) -> Path:
-    """The cached full dynamics, else the quick ones; trains the quick preset when neither
-    loads (a stale or damaged file is reported, not used)."""
+def _log(message: str) -> None:
+    print(f"push_demo: {message}", flush=True)
+
+
+def choose_dynamics(cache: Path, weights_dir: Path | None = None) -> Path:
+    """The cached full dynamics (the shipped ones installed where the cache has none), else
+    the quick ones; trains the quick preset when neither loads (a stale or damaged file is
+    reported, not used)."""
+    install_shipped(cache, weights_dir, lambda m: m.kind == "dynamics", _log)
     for preset in ("full", "quick"):
         try:
             PropNetDynamics.load(model_path(cache, preset))
             return model_path(cache, preset)
         except DynamicsFileError as err:
             if model_path(cache, preset).is_file():
-                print(f"push_demo: {err}", flush=True)
+                _log(str(err))
     print("push_demo: no usable trained dynamics in the cache; training the quick preset "
           "(about 2 minutes)", flush=True)
     train_dynamics(PRESETS["quick"], cache)
     return model_path(cache, "quick")
 
 
-def choose_kiloosf(cache: Path, names: list[str]) -> str:
-    """The preset of KiloOSF models to estimate with: full when every object has one, else
-    quick, training the quick models that are missing or unreadable."""
+def choose_kiloosf(cache: Path, names: list[str], weights_dir: Path | None = None) -> str:
+    """The preset of KiloOSF models to estimate with: full when every object has one (shipped
+    ones installed where the cache has none), else quick, training the quick models that are
+    missing or unreadable."""
+    install_shipped(cache, weights_dir, lambda m: m.kind == "kiloosf" and m.object in names,
+                    _log)
+
     def usable(name, preset):
         try:
             KiloOSF.load(kiloosf_path(cache, name, preset), name)
             return True
         except ModelFileError as err:
             if kiloosf_path(cache, name, preset).is_file():
-                print(f"push_demo: {err}", flush=True)
+                _log(str(err))
             return False
 
     if all(usable(n, "full") for n in names):
