@@ -1,13 +1,17 @@
 """Graph files and the graph runner (our ``ros2 launch``): parsing, command lines, log files,
 a dead required node stopping the graph with its name, respawn."""
 
+import os
+import signal
+import subprocess
 import time
+from pathlib import Path
 
 import pytest
 import yaml
 
 from osf_bringup.graph import GraphError, GraphFile, parse_overrides
-from osf_bringup.launcher import GraphStopped, Launcher
+from osf_bringup.launcher import GraphStopped, Launcher, executable
 from osf_bringup.launcher import main as run_graph
 
 from ros_harness import INSTALL, REPO, next_domain_id
@@ -127,3 +131,51 @@ def test_run_graph_says_which_node_died_and_exits_non_zero(tmp_path, capsys, mon
     err = capsys.readouterr().err
     assert "required node bad ended with exit code 2" in err
     assert run_graph([str(tmp_path / "missing.yaml")]) == 2
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    """Running, not a zombie (an orphan's new parent may never reap it here)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("how", ["sigterm", "sigkill"])
+def test_no_node_outlives_run_graph(tmp_path, how):
+    """SIGTERM stops the graph as Ctrl-C does; after a SIGKILL, which the runner cannot
+    handle, its nodes notice they were orphaned and stop on their own."""
+    path = write_graph(tmp_path, {"cal": calibrator()})
+    logs = tmp_path / "logs"
+    proc = subprocess.Popen([executable("osf_bringup", "run_graph"), str(path),
+                             "--logs", str(logs)], stdout=subprocess.PIPE, text=True,
+                            env={**os.environ, "ROS_DOMAIN_ID": str(next_domain_id())})
+    try:
+        wait_for(lambda: (logs / "cal.log").is_file() and "no calibration published yet"
+                 in (logs / "cal.log").read_text(), 60, "the node to spin")
+        [node] = children_of(proc.pid)
+        proc.send_signal(signal.SIGTERM if how == "sigterm" else signal.SIGKILL)
+        wait_for(lambda: not alive(node), 20, "the node to stop")
+        out = proc.communicate(timeout=20)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if how == "sigterm":
+        assert proc.returncode == 0 and "stopping the graph" in out
+        assert "stopped (cal 0)" in out
+        assert "[cal] [INFO]" in out and "no calibration published yet" in out  # the echo
+    else:
+        assert f"the graph runner (pid {proc.pid}) is gone: stopping" in \
+            (logs / "cal.log").read_text()

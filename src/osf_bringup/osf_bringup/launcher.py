@@ -2,7 +2,9 @@
 ``<logs>/<node>.log`` (and, prefixed with its name, to the terminal when asked), a node marked
 ``respawn`` is restarted when it ends, and the end of a required node stops the whole graph
 with its name and log. Ctrl-C stops every node with one SIGINT each (they run in their own
-sessions, so the terminal's SIGINT does not reach them twice), then SIGKILL after a timeout.
+sessions, so the terminal's SIGINT does not reach them twice), then SIGKILL after a timeout;
+SIGTERM and SIGHUP stop the graph the same way. A runner killed outright (SIGKILL) cannot: its
+nodes notice they lost their parent (``osf_common.nodes.runner.watch_parent``) and stop.
 
 Console script ``run_graph GRAPH.yaml [node.parameter:=value ...]``.
 """
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from osf_bringup.graph import GraphError, GraphFile, NodeSpec, parse_overrides
+from osf_common.nodes.runner import PARENT_ENV
 from osf_common.share import installed_file
 
 
@@ -74,26 +77,44 @@ class Launcher:
 
     def _start(self, spec: NodeSpec, starts: int) -> None:
         command = [executable(spec.package, spec.executable), *spec.arguments()]
-        log = open(self.log_path(spec.name), "a" if starts > 1 else "w")  # noqa: SIM115
-        if starts > 1:
-            log.write(f"--- restart {starts - 1} ---\n")
-            log.flush()
-        proc = subprocess.Popen(command, env=self.env, stdout=subprocess.PIPE,
-                                stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                start_new_session=True)
-        reader = threading.Thread(target=self._copy, args=(spec.name, proc, log), daemon=True)
+        path = self.log_path(spec.name)
+        # The node writes its log file itself, so its last words are kept even when this
+        # runner is killed; the terminal gets a copy, read back from the file.
+        with open(path, "a" if starts > 1 else "w") as log:
+            if starts > 1:
+                log.write(f"--- restart {starts - 1} ---\n")
+                log.flush()
+            offset = log.tell()
+            proc = subprocess.Popen(command, env={**self.env, PARENT_ENV: str(os.getpid())},
+                                    stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, start_new_session=True)
+        reader = threading.Thread(target=self._echo, args=(spec.name, proc, path, offset),
+                                  daemon=True)
         reader.start()
         self.running[spec.name] = _Running(spec, proc, reader, starts)
 
-    def _copy(self, name: str, proc: subprocess.Popen, log) -> None:
-        with log:
-            for line in proc.stdout:
-                log.write(line)
-                log.flush()
-                if self.echo:
-                    with self._print:
-                        sys.stdout.write(f"[{name}] {line}")
-                        sys.stdout.flush()
+    def _echo(self, name: str, proc: subprocess.Popen, path: Path, offset: int) -> None:
+        """Until the node ends, copy its new log lines to the terminal, prefixed."""
+        if not self.echo:
+            return
+        with open(path) as log:
+            log.seek(offset)
+            partial = ""
+            while True:
+                ended = proc.poll() is not None
+                chunk = log.read()
+                lines = (partial + chunk).split("\n")
+                partial = lines.pop()
+                with self._print:
+                    for line in lines:
+                        sys.stdout.write(f"[{name}] {line}\n")
+                    sys.stdout.flush()
+                if ended:
+                    if partial:
+                        with self._print:
+                            sys.stdout.write(f"[{name}] {partial}\n")
+                    return
+                time.sleep(0.1)
 
     def pid(self, name: str) -> int:
         return self.running[name].proc.pid
@@ -158,6 +179,18 @@ def main(argv=None) -> int:
     p.add_argument("--logs", default="graph_logs", help="folder for the nodes' logs")
     p.add_argument("--quiet", action="store_true", help="logs only, nothing on the terminal")
     args = p.parse_args(argv)
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        return _run(args)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args) -> int:
     try:
         graph = GraphFile.load(args.graph, parse_overrides(args.overrides))
         launcher = Launcher(graph, args.logs, echo=not args.quiet).start()

@@ -4,10 +4,14 @@ Building the node is the only place a bad parameter or a missing file can end it
 errors print a one-line reason and exit 2. Once the node spins, an exception escaping a
 callback is a bug or bad input, never a bad parameter: it is logged with its traceback and the
 node keeps serving (``rclpy.spin`` would instead end the process with it).
+A node started by the graph runner (``OSF_STOP_WITH_PARENT`` = the runner's pid) stops cleanly,
+as on Ctrl-C, when the runner is gone (killed without the chance to stop its graph), instead of
+running on as an orphan.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -21,6 +25,29 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 STARTUP_EXIT_CODE = 2
+PARENT_ENV = "OSF_STOP_WITH_PARENT"
+PARENT_POLL_S = 0.5
+
+
+def watch_parent(stop: threading.Event, log: Callable[[str], object]) -> None:
+    """When ``$OSF_STOP_WITH_PARENT`` names this process's parent: set ``stop`` once that
+    parent is gone (this process was re-parented)."""
+    try:
+        parent = int(os.environ.get(PARENT_ENV, ""))
+    except ValueError:
+        return
+    if os.getppid() != parent:   # started by someone else, or the runner is already gone
+        if not os.path.exists(f"/proc/{parent}"):
+            stop.set()
+        return
+
+    def watch():
+        while not stop.wait(PARENT_POLL_S):
+            if os.getppid() != parent:
+                log(f"the graph runner (pid {parent}) is gone: stopping")
+                stop.set()
+                return
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def spin_logging_errors(node: Node, executor: Executor,
@@ -67,6 +94,7 @@ def run_node(name: str, make_node: Callable[[], Node], args=None, *,
             raise SystemExit(STARTUP_EXIT_CODE) from None
         runner = executor()
         runner.add_node(node)
+        watch_parent(stop, lambda text: node.get_logger().warning(text))
         spin_logging_errors(node, runner, stop)
         runner.remove_node(node)
     except (KeyboardInterrupt, ExternalShutdownException):
