@@ -1,6 +1,7 @@
 """The estimator's loop without ROS: a lost track is searched again, a warm start skips the
 initial search, and the kept estimate a restart reads is checked before use."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 
 from osf_interfaces.arrays import ViewArrays
 from osf_interfaces.calibration_file import load_calibration
+from osf_perception.estimation.light import LightSearch
 from osf_perception.estimation.pose import PoseSearch
 from osf_perception.estimation.tracker import Tracker, TrackerSettings, save_poses, saved_poses
 from osf_sim_bridge.camera import Light, SimCamera
@@ -77,6 +79,21 @@ def test_a_warm_start_tracks_without_the_initial_search(models, rig):
     assert errors(result.poses, truth).max() < 0.03
     with pytest.raises(ValueError, match="finite poses of shape \\(3, 7\\)"):
         restarted.warm_start(np.full((3, 7), np.nan))
+
+
+def test_the_light_is_left_to_after_the_first_scene_then_searched_once(models, rig):
+    """The update returns the first poses without searching the light (the mask loss does
+    not need it; the node publishes the scene first), and says the light is due."""
+    _, observe = rig
+    tracker = Tracker(models, replace(SETTINGS, light=LightSearch("sim", 0.8, 6, 1)))
+    assert not tracker.light_due                  # no poses to light yet
+    views, _ = observe(34)
+    tracker.update(views)
+    assert tracker.state.light_fit is None and tracker.light_due
+    fit = tracker.estimate_light(views)
+    assert np.isfinite(fit.loss) and not tracker.light_due
+    tracker.update(views)
+    assert tracker.state.light_fit is fit          # searched once, not at every update
 
 
 def test_the_kept_estimate_is_used_only_when_fresh_and_of_these_objects(tmp_path):

@@ -129,9 +129,11 @@ class DemoClient(Node):
         return start, scene.header.stamp
 
     def wait_for_scene(self, stamp, timeout: float) -> None:
-        """Until the planner's scene of the world's state ``stamp`` has arrived."""
+        """Until the planner's scene of the world's state ``stamp`` (lock-step) or of a later
+        one (a continuous world runs on and stamps every frame anew) has arrived."""
         deadline = time.monotonic() + timeout
-        while not any(s.header.stamp == stamp for s in self.scenes):
+        since = conv.time_to_seconds(stamp) - 1e-6
+        while not any(conv.time_to_seconds(s.header.stamp) >= since for s in self.scenes):
             rclpy.spin_once(self, timeout_sec=0.1)
             self._check_graph()
             if time.monotonic() > deadline:

@@ -135,7 +135,7 @@ class Tracker:
 
     def update(self, views: list[ViewArrays]) -> PoseEstimate:
         """Estimate the poses from one observation (the initial search the first time, or when
-        the track is lost)."""
+        the track is lost); the light is the caller's to search when ``light_due``."""
         s, st = self.settings, self.state
         first = st.poses is None
         search = s.initial if first else s.tracking
@@ -153,9 +153,14 @@ class Tracker:
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
         st.poses, st.last, st.warm = result.poses, result, False
         st.updates += 1
-        if st.light_fit is None and s.light is not None:
-            self.estimate_light(views)
         return result
+
+    @property
+    def light_due(self) -> bool:
+        """The light is searched once, at the first poses: after the first scene is out (the
+        mask loss does not need it) and before the next update (the appearance loss does)."""
+        st = self.state
+        return st.light_fit is None and self.settings.light is not None and st.poses is not None
 
     def lost(self, result: PoseEstimate, search: PoseSearch) -> bool:
         """Whether a tracking result no longer matches the masks (only an IoU loss says)."""

@@ -167,9 +167,6 @@ class Estimator(Node):
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
             return
-        if st.light_fit is not None and st.light_fit is not self._light_published:
-            self._light_published = st.light_fit
-            self.light_pub.publish(self._light_msg(msg.header.stamp))
         scene = self._scene(result, len(views), msg.step, msg.header.stamp)
         self.scene_pub.publish(scene)
         if self.state_file is not None:
@@ -178,7 +175,20 @@ class Estimator(Node):
             except OSError as err:
                 self.get_logger().error(f"cannot keep the estimate in {self.state_file}: {err}",
                                         throttle_duration_sec=10.0)
+        self._update_light(views, msg)
         self._publish_overlay(views[0], msg.header)
+
+    def _update_light(self, views, msg: Observation) -> None:
+        """After the first scene, so the planner need not wait for the light search."""
+        st = self.tracker.state
+        if self.tracker.light_due:
+            try:
+                self.tracker.estimate_light(views)
+            except (EstimationError, ValueError) as err:
+                self.get_logger().error(f"observation {msg.step}: light: {err}")
+        if st.light_fit is not None and st.light_fit is not self._light_published:
+            self._light_published = st.light_fit
+            self.light_pub.publish(self._light_msg(msg.header.stamp))
 
     def _scene(self, result, views: int, step: int, stamp) -> SceneState:
         boxes = [m.bbox for m in self.tracker.models]
