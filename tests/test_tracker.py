@@ -1,5 +1,5 @@
-"""The estimator's loop without ROS: a lost track is searched again, a warm start skips the
-initial search, and the kept estimate a restart reads is checked before use."""
+"""The estimator's loop without ROS: a lost track is searched again (narrowly first), a warm
+start skips the initial search, and the kept estimate a restart reads is checked before use."""
 
 from dataclasses import replace
 from pathlib import Path
@@ -65,6 +65,8 @@ def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig):
     result = tracker.update(views)
     assert tracker.state.reinitialised == 1
     assert errors(result.poses, truth).max() < 0.03
+    # found again by the narrow search from the masks' centres, not the initial search
+    assert tracker.state.found_narrowly == 1
 
 
 def test_a_warm_start_tracks_without_the_initial_search(models, rig):

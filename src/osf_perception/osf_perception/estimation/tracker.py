@@ -33,6 +33,7 @@ from osf_perception.estimation.pose import (
     PoseSearch,
     estimate_poses,
     refine_estimate,
+    triangulate_masks,
 )
 from osf_perception.kiloosf.renderer import RenderLight
 
@@ -60,6 +61,7 @@ class TrackerState:
     last: PoseEstimate | None = None
     updates: int = 0
     reinitialised: int = 0      # tracks found lost and searched again from the masks
+    found_narrowly: int = 0     # of those, found again by the narrow search alone
     warm: bool = False          # the poses came from warm_start, not from an observation
 
 
@@ -147,7 +149,7 @@ class Tracker:
         else:
             result = estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates)
             if self.lost(result, search):
-                result = self._initial(obs)
+                result = self._recover(obs, result)
                 st.reinitialised += 1
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
@@ -187,6 +189,26 @@ class Tracker:
         self._check_masks(obs, self.settings.initial)
         return self._initial(obs)
 
+    def _recover(self, obs: ObservedViews, tracked: PoseEstimate) -> PoseEstimate:
+        """A lost track (an object pushed further than tracking's sigma reaches, or a reset
+        world): first the narrow per-object search (the refinement, a few seconds) from the
+        last orientations at the masks' triangulated centres; the initial search (tens of
+        seconds) only when that does not match the masks either."""
+        s, n = self.settings, len(self.models)
+        if s.refine is not None and obs.labels is not None and s.refine.loss == "iou":
+            start = tracked.poses.copy()
+            centres = mask_centres(obs, n)
+            seen = np.isfinite(centres[:, 0])
+            start[seen, :3] = centres[seen]
+            found = estimate_poses(self.models, obs, s.refine, start,
+                                   seed=s.seed + self.state.updates)
+            if not self.lost(found, s.tracking):
+                self.state.found_narrowly += 1
+                return PoseEstimate(found.poses, found.loss, tracked.seconds + found.seconds,
+                                    tracked.renders + found.renders,
+                                    tracked.history + found.history)
+        return self._initial(obs)
+
     def _initial(self, obs: ObservedViews) -> PoseEstimate:
         s = self.settings
         result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
@@ -198,6 +220,18 @@ class Tracker:
         """1 for a perfect match, falling with the loss per object and view."""
         per = result.loss / max(1, len(self.models) * views)
         return float(np.clip(1.0 - per, 0.0, 1.0))
+
+
+def mask_centres(obs: ObservedViews, n: int) -> np.ndarray:
+    """(N, 3) the triangulated centres of each object's masks; NaN for an object seen in fewer
+    than two views (or without masks): where a lost track's narrow search starts."""
+    centres = np.full((n, 3), np.nan)
+    if obs.labels is None:
+        return centres
+    seen = np.array([sum(int((lab == k + 1).sum()) >= 5 for lab in obs.labels) >= 2
+                     for k in range(n)])
+    centres[seen] = triangulate_masks(obs, n)[seen, :3]
+    return centres
 
 
 def save_poses(path: str | Path, names: list[str], poses: np.ndarray, now: float) -> None:

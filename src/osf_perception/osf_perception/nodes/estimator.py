@@ -108,6 +108,7 @@ class Estimator(Node):
                 self.tracker.warm_start(poses)
             self.get_logger().info(why)
         self._light_published = None
+        self._last_scene: SceneState | None = None
         self.scene_pub = self.create_publisher(SceneState, "/osf/scene", 5)
         self.goal_pub = self.create_publisher(SceneState, "/osf/goal", 5)
         self.light_pub = self.create_publisher(LightEstimate, "/osf/light", 5)
@@ -151,8 +152,14 @@ class Estimator(Node):
         return views
 
     def _on_observation(self, msg: Observation) -> None:
+        if self._last_scene is not None and msg.header.stamp == self._last_scene.header.stamp:
+            # A state the world sent again (lock-step's recovery of a lost message) is not
+            # estimated again: that took CPU from the planner while it planned. Its scene,
+            # which may be what was lost, is sent again.
+            self.scene_pub.publish(self._last_scene)
+            return
         st = self.tracker.state
-        searched, warm = st.reinitialised, st.warm
+        searched, narrow, warm = st.reinitialised, st.found_narrowly, st.warm
         try:
             views = self._views(msg)
             result = self.tracker.update(views)
@@ -161,14 +168,17 @@ class Estimator(Node):
             return
         self.latest_views = views
         if st.reinitialised > searched:
+            how = "the narrow search found it" if st.found_narrowly > narrow else \
+                "searched again from the start"
             self.get_logger().warning(f"observation {msg.step}: the track was lost"
-                                      f"{' (warm start)' if warm else ''}; searched again")
+                                      f"{' (warm start)' if warm else ''}; {how}")
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
             return
         scene = self._scene(result, len(views), msg.step, msg.header.stamp)
         self.scene_pub.publish(scene)
+        self._last_scene = scene
         if self.state_file is not None:
             try:
                 save_poses(self.state_file, self.tracker.names, result.poses, time.time())
