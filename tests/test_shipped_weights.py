@@ -13,6 +13,8 @@ from osf_common.model_files import write_model_file
 from osf_planner.propnet.model import FILE_FORMAT, FILE_VERSION, DynamicsConfig, PropNetDynamics
 from osf_planner.propnet.model import model_path as dynamics_path
 
+REPO_WEIGHTS = Path(__file__).resolve().parents[1] / "src" / "osf_bringup" / "weights"
+
 
 def ship(folder: Path, files: dict[str, Path], checksums: dict[str, str] | None = None) -> Path:
     """A weights folder holding ``files`` (dynamics, preset full) and their manifest."""
@@ -99,3 +101,12 @@ def test_a_bad_manifest_is_named(tmp_path):
         {"file": "x.pt", "kind": "kiloosf", "preset": "full", "sha256": "0"}]}))
     with pytest.raises(ValueError, match="with its object"):
         read_manifest(tmp_path)
+
+
+def test_the_repositorys_shipped_models_match_their_manifest_and_load():
+    models = read_manifest(REPO_WEIGHTS)
+    assert {m.kind for m in models} == {"kiloosf", "dynamics"}
+    for model in models:
+        path = REPO_WEIGHTS / model.file
+        assert sha256(path) == model.sha256, f"{path} differs from {MANIFEST}"
+        model.check(path)
