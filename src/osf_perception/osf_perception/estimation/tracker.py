@@ -202,7 +202,10 @@ class Tracker:
             start[seen, :3] = centres[seen]
             found = estimate_poses(self.models, obs, s.refine, start,
                                    seed=s.seed + self.state.updates)
-            if not self.lost(found, s.tracking):
+            # Not merely "not lost": a found track must match as a good one does (half the
+            # lost bound; a good track scores ~0.07 per object, a box found standing where
+            # it lies ~0.2).
+            if s.lost_after is not None and found.loss / n <= s.lost_after / 2:
                 self.state.found_narrowly += 1
                 return PoseEstimate(found.poses, found.loss, tracked.seconds + found.seconds,
                                     tracked.renders + found.renders,
