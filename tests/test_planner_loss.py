@@ -26,9 +26,12 @@ COMMAND_TIMEOUT = 0.5     # the bridge's, s
 def test_the_pusher_stops_when_the_planner_dies(ros_context, tmp_path, quick_dynamics):
     context, domain_id = ros_context
     node = rclpy.create_node("planner_loss_test", context=context)
+    # (the world's stamp, position): judged on the world's clock, so a pause in delivery (a
+    # SIGKILLed DDS participant can hold up the others' shared-memory transport for a while on
+    # a loaded machine) cannot empty the window the test looks at
     track: list[tuple[float, np.ndarray]] = []
     node.create_subscription(PointStamped, "/pusher/state", lambda m: track.append(
-        (time.monotonic(), np.array([m.point.x, m.point.y]))), 100)
+        (conv.time_to_seconds(m.header.stamp), np.array([m.point.x, m.point.y]))), 100)
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
     action = ActionClient(node, PushToGoal, "/osf/push_to_goal")
     graph = GraphFile.load(REPO / "src/osf_bringup/graphs/sim_ground_truth.yaml", {
@@ -52,15 +55,15 @@ def test_the_pusher_stops_when_the_planner_dies(ros_context, tmp_path, quick_dyn
             after = [p for t, p in track if t >= t0]
             return len(after) > 1 and np.linalg.norm(after[-1] - after[0]) > 0.01
 
-        t0 = time.monotonic()
+        t0 = time.time()
         spin_until(node, lambda: moved_since(t0), 60, "the pusher moving")
         os.kill(launcher.pid("planner"), signal.SIGKILL)
-        killed = time.monotonic()
-        spin_until(node, lambda: time.monotonic() > killed + COMMAND_TIMEOUT + 2.0, 10,
-                   "the pusher's stop")
-        still = [p for t, p in track if t > killed + COMMAND_TIMEOUT + 0.5]
-        assert len(still) >= 10
-        assert np.linalg.norm(np.ptp(np.stack(still), axis=0)) < 1e-3
+        killed = time.time()
+
+        def still():
+            return [p for t, p in track if t > killed + COMMAND_TIMEOUT + 0.5]
+        spin_until(node, lambda: len(still()) >= 10, 30, "ten states after the timeout")
+        assert np.linalg.norm(np.ptp(np.stack(still()), axis=0)) < 1e-3
     finally:
         node.destroy_node()
         launcher.stop()
