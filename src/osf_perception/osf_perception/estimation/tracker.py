@@ -15,7 +15,7 @@ started from its last published poses (``warm_start``) and so skip the initial s
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -200,16 +200,14 @@ class Tracker:
             centres = mask_centres(obs, n)
             seen = np.isfinite(centres[:, 0])
             start[seen, :3] = centres[seen]
-            found = estimate_poses(self.models, obs, s.refine, start,
-                                   seed=s.seed + self.state.updates)
+            found = refine_estimate(replace(tracked, poses=start), self.models, obs,
+                                    s.refine, seed=s.seed + self.state.updates)
             # Not merely "not lost": a found track must match as a good one does (half the
             # lost bound; a good track scores ~0.07 per object, a box found standing where
             # it lies ~0.2).
             if s.lost_after is not None and found.loss / n <= s.lost_after / 2:
                 self.state.found_narrowly += 1
-                return PoseEstimate(found.poses, found.loss, tracked.seconds + found.seconds,
-                                    tracked.renders + found.renders,
-                                    tracked.history + found.history)
+                return found
         return self._initial(obs)
 
     def _initial(self, obs: ObservedViews) -> PoseEstimate:
