@@ -192,6 +192,8 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
         print("episodes, seed: (mean error before, after):", report)
     assert all(c == 0 for c in codes.values()), codes
     log = (tmp_path / "logs" / "estimator.log").read_text()
-    assert log.count("the track was lost") >= len(SEEDS) - 1, log[-3000:]   # each reset
+    # each reset noticed: objects off their masks, found by the narrow search or searched anew
+    noticed = log.count("off the masks") + log.count("the track was lost")
+    assert noticed >= len(SEEDS) - 1, log[-3000:]
     planner = (tmp_path / "logs" / "planner.log").read_text()
     assert "waiting (lock-step; is the estimator running?)" in planner, planner[-3000:]

@@ -37,9 +37,10 @@ def rig():
             for c in load_calibration(REPO / "calib" / "sim_default.yaml")]
     world = World()
 
-    def observe(seed):
+    def observe(seed, poses=None):
+        """The scene of ``seed``, or that scene's objects placed at ``poses`` and settled."""
         layout = sample_scene(np.random.default_rng(seed), [object_spec(n) for n in NAMES])
-        world.reset(NAMES, layout.poses, layout.pusher_xy)
+        world.reset(NAMES, layout.poses if poses is None else poses, layout.pusher_xy)
         views = []
         for cam in cams:
             r = world.render(cam, Light(shadow=False))
@@ -67,6 +68,29 @@ def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig):
     assert errors(result.poses, truth).max() < 0.03
     # found again by the narrow search from the masks' centres, not the initial search
     assert tracker.state.found_narrowly == 1
+
+
+def test_objects_pushed_beyond_trackings_reach_are_followed_without_the_initial_search(
+        models, rig):
+    """The planner pushes an object up to ~9 cm per action; tracking's sigma (1 cm, two
+    iterations) follows about 1 cm. Each object in turn is moved 3-4 cm, in its own direction:
+    the estimate follows it to within a third of the move, by the moved start and the narrow
+    search, not the initial one."""
+    _, observe = rig
+    tracker = Tracker(models, SETTINGS)
+    views, truth = observe(35)
+    tracker.update(views)
+    for k, shift in enumerate([(0.035, 0.0), (0.0, -0.03), (-0.025, 0.025)]):
+        poses = truth.copy()
+        poses[k, :2] += shift
+        views, moved = observe(35, poses)
+        push = np.linalg.norm(moved[:, :2] - truth[:, :2], axis=1)
+        assert push[k] > 0.025                 # the world moved it (settling keeps most)
+        estimate = tracker.update(views).poses
+        assert errors(estimate, moved)[k] < push[k] / 3, (k, errors(estimate, moved), push)
+        assert errors(estimate, moved).max() < 0.01
+        truth = moved
+    assert tracker.state.reinitialised == tracker.state.found_narrowly   # no initial search
 
 
 def test_a_warm_start_tracks_without_the_initial_search(models, rig):

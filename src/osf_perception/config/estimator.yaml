@@ -9,7 +9,7 @@
     background_dir: ""        # <camera>.png empty-table captures; "" = none
     cameras: ["cam0", "cam1", "cam2"]
     seed: 0
-    lost_after: 0.3           # tracking's mean (1 - IoU) per object past which it searches anew
+    lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
     initial.sigma: 0.2

@@ -157,8 +157,14 @@ Scorer = Callable[[np.ndarray, "ObservedViews", str], np.ndarray]
 
 def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
     """Sum over objects of (1 - IoU) over all views together; pred (P, V, H, W), observed
-    (V, H, W). One histogram of (candidate, rendered label, observed label) over every pixel
-    gives each candidate's intersections and areas at once."""
+    (V, H, W)."""
+    return object_iou_losses(pred, observed, n).sum(1)
+
+
+def object_iou_losses(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
+    """(P, N) per object (1 - IoU) over all views together. One histogram of (candidate,
+    rendered label, observed label) over every pixel gives each candidate's intersections and
+    areas at once."""
     p_count, m = pred.shape[0], n + 1
     code = pred.flatten(1).to(torch.int32) * m + observed.flatten().to(torch.int32)[None]
     code += torch.arange(p_count, dtype=torch.int32)[:, None] * (m * m)
@@ -166,7 +172,7 @@ def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor
     k = torch.arange(1, m)
     inter = counts[:, k, k].float()
     union = counts[:, k, :].sum(-1).float() + counts[:, :, k].sum(1).float() - inter
-    return (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union)).sum(1)
+    return (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union))
 
 
 def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: ObservedViews) -> torch.Tensor:
@@ -221,6 +227,16 @@ def score(models, poses: np.ndarray, obs: ObservedViews, loss: str,
     return combine_losses(loss, iou, mse)
 
 
+def object_losses(models, poses: np.ndarray, obs: ObservedViews) -> np.ndarray:
+    """(P, N) each object's (1 - IoU) in candidate scenes (P, N, 7): which object of an
+    estimate no longer matches its masks."""
+    if obs.labels is None:
+        raise ValueError("per-object losses need observed masks")
+    pred = render_silhouettes(models, np.asarray(poses).reshape(-1, len(models), 7), obs.cameras)
+    return object_iou_losses(pred, torch.as_tensor(obs.labels), len(models)).numpy() \
+        .astype(np.float64)
+
+
 MSE_WEIGHT_IN_BOTH = 10.0  # an MSE of 0.01 weighs as much as 0.1 of IoU
 
 
@@ -265,7 +281,7 @@ def triangulate_masks(obs: ObservedViews, n: int, models=None,
 
 
 def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: ObservedViews, steps: int = 12,
-               about_estimate: bool = False) -> np.ndarray:
+               about_estimate: bool = False, objects=None) -> np.ndarray:
     """Per object in turn, the best of ``steps`` yaws by mask IoU over half a turn (a
     silhouette cannot tell a box from itself turned by 180 degrees): upright at yaws from 0,
     or turns of the estimate about the table's vertical from -90 degrees (0 among them)."""
@@ -274,7 +290,7 @@ def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: ObservedViews, steps: int
     poses = poses.copy()
     first = -(steps // 2) if about_estimate else 0
     turns = Rotation.from_euler("z", ((np.arange(steps) + first) * np.pi / steps)[:, None])
-    for k in range(len(poses)):
+    for k in range(len(poses)) if objects is None else objects:
         trials = np.repeat(poses[None], steps, axis=0)
         start = Rotation.from_quat(poses[k, 3:]) if about_estimate else Rotation.identity()
         trials[:, k, 3:] = (turns * start).as_quat()
@@ -287,10 +303,11 @@ def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: ObservedViews, steps: int
 
 def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.ndarray | None,
                    seed: int = 0, settings: RenderSettings | None = None,
-                   scorer: Scorer | None = None) -> PoseEstimate:
+                   scorer: Scorer | None = None, objects=None) -> PoseEstimate:
     """Run CMA-ES from ``initial`` (N, 7), or, when None, from upright poses at the triangulated
     mask centroids (the table's centre without masks). ``scorer`` renders and scores candidates
-    (default: the KiloOSF ``models``; ``models`` then only need a ``bbox`` for the bounds)."""
+    (default: the KiloOSF ``models``; ``models`` then only need a ``bbox`` for the bounds).
+    ``objects``: the indices of the objects searched, the others held (None: all)."""
     n = len(models)
     t0 = time.perf_counter()
     scorer = scorer or kiloosf_scorer(models, settings)
@@ -303,8 +320,9 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
     # The start itself competes: the estimate is never worse than where the search began.
     best_loss = float(scorer(params_to_poses(x[None], n), obs, search.loss)[0])
     history, renders = [], 1
-    blocks = ([slice(7 * k, 7 * k + 7) for k in range(n)] if search.per_object
-              else [slice(0, 7 * n)])
+    moved = list(range(n)) if objects is None else sorted(set(int(k) for k in objects))
+    params = [np.arange(7 * k, 7 * k + 7) for k in moved]
+    blocks = params if search.per_object else [np.concatenate(params)]
 
     def search_blocks(x, best_loss, first_seed):
         nonlocal renders
@@ -317,8 +335,9 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
     x, best_loss = search_blocks(x, best_loss, seed)
     if search.yaw_sweep and obs.labels is not None:
         poses = params_to_poses(x[None], n)[0]
-        swept = _sweep_yaw(scorer, poses, obs, search.yaw_sweep, about_estimate=True)
-        renders += n * search.yaw_sweep
+        swept = _sweep_yaw(scorer, poses, obs, search.yaw_sweep, about_estimate=True,
+                           objects=moved)
+        renders += len(moved) * search.yaw_sweep
         if not np.array_equal(swept, poses):
             x = poses_to_params(swept, models)
             best_loss = float(scorer(params_to_poses(x[None], n), obs, search.loss)[0])
@@ -329,7 +348,7 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
 
 
 def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.ndarray,
-                  best_loss: float, block: slice, box: np.ndarray, seed: int,
+                  best_loss: float, block: np.ndarray, box: np.ndarray, seed: int,
                   history: list[float]) -> tuple[np.ndarray, float, int]:
     """CMA-ES over ``x[block]`` with the rest of ``x`` held; the best full vector and loss."""
     n = len(x) // 7
@@ -361,9 +380,9 @@ def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.
 
 def refine_estimate(first: PoseEstimate, models, obs: ObservedViews, search: PoseSearch,
                     seed: int = 0, settings: RenderSettings | None = None,
-                    scorer: Scorer | None = None) -> PoseEstimate:
-    """A second search from ``first``'s poses, reported as one estimate (time, renders and
-    history of both stages)."""
-    second = estimate_poses(models, obs, search, first.poses, seed, settings, scorer)
+                    scorer: Scorer | None = None, objects=None) -> PoseEstimate:
+    """A second search from ``first``'s poses (of ``objects`` only, when given), reported as
+    one estimate (time, renders and history of both stages)."""
+    second = estimate_poses(models, obs, search, first.poses, seed, settings, scorer, objects)
     return PoseEstimate(second.poses, second.loss, first.seconds + second.seconds,
                         first.renders + second.renders, first.history + second.history)

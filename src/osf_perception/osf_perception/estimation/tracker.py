@@ -6,10 +6,15 @@ poses; every later observation is tracked from the last estimate.
 An estimate that is not finite is refused and the last good one kept. The appendix's masks-in-
 first-frame-only mode tracks with the appearance loss instead.
 
-Ours: a track is lost when, after tracking, the masks' mean (1 - IoU) per object exceeds
-``lost_after`` (the world was reset, a person moved an object, a warm start was wrong); the
-initial search then runs again on the same observation. A restarted estimator can be warm-
-started from its last published poses (``warm_start``) and so skip the initial search.
+Ours, for pushes faster than tracking's sigma follows (the planner moves an object up to ~9 cm
+per action): each object's tracking starts from its last pose or from that pose moved as its
+masks' triangulated centre moved, whichever matches the masks better; after tracking, an object
+whose (1 - IoU) exceeds half of ``lost_after`` (a good track scores ~0.07) is a stray and gets
+the narrow per-object search (the refinement with its yaw sweep), the others held. The track is
+lost when that leaves an object above ``lost_after`` (the world was reset, a person moved an
+object, a warm start was wrong), unless the last initial search could do no better on its own
+scene; the initial search then runs again on the same observation. A restarted estimator can
+be warm-started from its last published poses (``warm_start``) and so skip the initial search.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from osf_perception.estimation.pose import (
     PoseEstimate,
     PoseSearch,
     estimate_poses,
+    object_losses,
     refine_estimate,
     triangulate_masks,
 )
@@ -50,7 +56,7 @@ class TrackerSettings:
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
     min_mask_pixels: int = 20
-    lost_after: float | None = 0.3   # mean (1 - IoU) per object; None: never re-initialise
+    lost_after: float | None = 0.3   # (1 - IoU) per object; None: never search again
 
 
 @dataclass
@@ -60,9 +66,12 @@ class TrackerState:
     light_fit: LightFit | None = None
     last: PoseEstimate | None = None
     updates: int = 0
-    reinitialised: int = 0      # tracks found lost and searched again from the masks
-    found_narrowly: int = 0     # of those, found again by the narrow search alone
+    reinitialised: int = 0      # observations on which tracking left an object off its masks
+    found_narrowly: int = 0     # of those, matched again by the narrow search alone
+    strays: list[str] = field(default_factory=list)   # the last update's objects searched again
     warm: bool = False          # the poses came from warm_start, not from an observation
+    centres: np.ndarray | None = None   # (N, 3) the last observation's mask centres (NaN unseen)
+    floor: np.ndarray | None = None     # (N,) per-object losses of the last initial search
 
 
 def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
@@ -133,7 +142,7 @@ class Tracker:
         if p.shape != (len(self.names), 7) or not np.all(np.isfinite(p)):
             raise ValueError(f"warm start needs finite poses of shape ({len(self.names)}, 7), "
                              f"got {p.shape}")
-        self.state.poses, self.state.warm = p, True
+        self.state.poses, self.state.warm, self.state.centres = p, True, None
 
     def update(self, views: list[ViewArrays]) -> PoseEstimate:
         """Estimate the poses from one observation (the initial search the first time, or when
@@ -144,18 +153,43 @@ class Tracker:
         obs = observation_from_views(views, self.names, st.light, search.loss != "mse",
                                      self.backgrounds)
         self._check_masks(obs, search)
+        masks = search.loss == "iou" and obs.labels is not None
+        centres = mask_centres(obs, len(self.names))
+        st.strays = []
         if first:
             result = self._initial(obs)
         else:
-            result = estimate_poses(self.models, obs, search, st.poses, seed=s.seed + st.updates)
-            if self.lost(result, search):
-                result = self._recover(obs, result)
-                st.reinitialised += 1
+            start = self._tracking_start(obs, centres) if masks else st.poses
+            result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates)
+            if masks and s.lost_after is not None:
+                losses = object_losses(self.models, result.poses[None], obs)[0]
+                strays = np.flatnonzero(losses > s.lost_after / 2)
+                if strays.size:
+                    st.strays = [self.names[k] for k in strays]
+                    result = self._recover(obs, result, strays, centres)
+                    st.reinitialised += 1
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
-        st.poses, st.last, st.warm = result.poses, result, False
+        st.poses, st.last, st.warm, st.centres = result.poses, result, False, centres
         st.updates += 1
         return result
+
+    def _tracking_start(self, obs: ObservedViews, centres: np.ndarray) -> np.ndarray:
+        """Per object, the last pose or that pose moved as its masks' centre moved since the
+        last observation, whichever matches the masks better (a mask centre shifts when the
+        pusher hides part of an object, so the move is a proposal, not a measurement)."""
+        last = self.state.poses
+        if self.state.centres is None:
+            return last
+        motion = centres - self.state.centres
+        known = np.all(np.isfinite(motion), axis=1)
+        if not known.any():
+            return last
+        moved = last.copy()
+        moved[known, :3] += motion[known]
+        losses = object_losses(self.models, np.stack([last, moved]), obs)
+        better = losses[1] < losses[0]
+        return np.where(better[:, None], moved, last)
 
     @property
     def light_due(self) -> bool:
@@ -163,12 +197,6 @@ class Tracker:
         mask loss does not need it) and before the next update (the appearance loss does)."""
         st = self.state
         return st.light_fit is None and self.settings.light is not None and st.poses is not None
-
-    def lost(self, result: PoseEstimate, search: PoseSearch) -> bool:
-        """Whether a tracking result no longer matches the masks (only an IoU loss says)."""
-        limit = self.settings.lost_after
-        return (limit is not None and search.loss == "iou"
-                and result.loss / len(self.names) > limit)
 
     def estimate_light(self, views: list[ViewArrays]) -> LightFit:
         st = self.state
@@ -189,32 +217,44 @@ class Tracker:
         self._check_masks(obs, self.settings.initial)
         return self._initial(obs)
 
-    def _recover(self, obs: ObservedViews, tracked: PoseEstimate) -> PoseEstimate:
-        """A lost track (an object pushed further than tracking's sigma reaches, or a reset
-        world): first the narrow per-object search (the refinement, a few seconds) from the
-        last orientations at the masks' triangulated centres; the initial search (tens of
-        seconds) only when that does not match the masks either."""
-        s, n = self.settings, len(self.models)
-        if s.refine is not None and obs.labels is not None and s.refine.loss == "iou":
-            start = tracked.poses.copy()
-            centres = mask_centres(obs, n)
+    def _recover(self, obs: ObservedViews, tracked: PoseEstimate, strays: np.ndarray,
+                 centres: np.ndarray) -> PoseEstimate:
+        """Objects tracking left off their masks (pushed further than its sigma reaches, or a
+        reset world): the narrow per-object search of those (the refinement, about a second
+        each), each from its tracked pose or its tracked orientation at its masks' centre,
+        whichever matches better; the initial search (tens of seconds) only when the track is
+        lost (see the module's docstring)."""
+        s = self.settings
+        if s.refine is not None and s.refine.loss == "iou":
+            at_centres = tracked.poses.copy()
             seen = np.isfinite(centres[:, 0])
-            start[seen, :3] = centres[seen]
-            found = refine_estimate(replace(tracked, poses=start), self.models, obs,
-                                    s.refine, seed=s.seed + self.state.updates)
-            # Not merely "not lost": a found track must match as a good one does (half the
-            # lost bound; a good track scores ~0.07 per object, a box found standing where
-            # it lies ~0.2).
-            if s.lost_after is not None and found.loss / n <= s.lost_after / 2:
+            at_centres[seen, :3] = centres[seen]
+            losses = object_losses(self.models, np.stack([tracked.poses, at_centres]), obs)
+            start = np.where((losses[1] < losses[0])[:, None], at_centres, tracked.poses)
+            found = refine_estimate(replace(tracked, poses=start), self.models, obs, s.refine,
+                                    seed=s.seed + self.state.updates, objects=strays)
+            # A box found standing where it lies (a warm start across a reset) scored ~0.2
+            # per object on average; objects pushed against each other, partly hidden by the
+            # pusher, score up to ~0.2 each after this search (demo scenes, quick models).
+            if self._matches(object_losses(self.models, found.poses[None], obs)[0]):
                 self.state.found_narrowly += 1
                 return found
         return self._initial(obs)
+
+    def _matches(self, losses: np.ndarray) -> bool:
+        """Whether per-object losses are those of a track, not of a lost one; a scene the
+        initial search itself matched no better (a part hidden in every view, an object
+        the model fits badly) sets the bar there instead."""
+        floor = self.state.floor.max() if self.state.floor is not None else 0.0
+        return losses.max() <= max(self.settings.lost_after, floor)
 
     def _initial(self, obs: ObservedViews) -> PoseEstimate:
         s = self.settings
         result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
             result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
+        if obs.labels is not None:
+            self.state.floor = object_losses(self.models, result.poses[None], obs)[0]
         return result
 
     def confidence(self, result: PoseEstimate, views: int) -> float:

@@ -64,8 +64,9 @@ PARAMETERS = {
                       "over; empty = none",
     "cameras": "cameras with an empty-table capture in background_dir",
     "seed": "CMA-ES seed",
-    "lost_after": "tracking's mean (1 - IoU) per object above which the track is lost and the "
-                  "initial search runs again; 0 = never",
+    "lost_after": "(1 - IoU) per object: above half of it after tracking an object is searched "
+                  "again narrowly; the track is lost (initial search) when that leaves an "
+                  "object above it; 0 = never",
     "state_file": "where the latest estimate is kept for a restarted estimator's warm start "
                   "(relative: in the cache); empty = nowhere",
     "warm_start_age": "a kept estimate older than this many seconds is not used, s",
@@ -167,11 +168,15 @@ class Estimator(Node):
             self.get_logger().error(f"observation {msg.step}: {err}")
             return
         self.latest_views = views
-        if st.reinitialised > searched:
-            how = "the narrow search found it" if st.found_narrowly > narrow else \
-                "searched again from the start"
+        if st.found_narrowly > narrow:
+            self.get_logger().info(f"observation {msg.step}: tracking left "
+                                   f"{', '.join(st.strays)} off the masks"
+                                   f"{' (warm start)' if warm else ''}; the narrow search "
+                                   "found them again")
+        elif st.reinitialised > searched:
             self.get_logger().warning(f"observation {msg.step}: the track was lost"
-                                      f"{' (warm start)' if warm else ''}; {how}")
+                                      f"{' (warm start)' if warm else ''}; searched again "
+                                      "from the start")
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
