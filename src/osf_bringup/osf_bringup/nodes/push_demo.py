@@ -25,6 +25,7 @@ import rclpy
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.action import ActionClient
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -268,6 +269,10 @@ def main(argv=None) -> int:
     except (RuntimeError, FileNotFoundError, OSError, GraphStopped, ValueError) as err:
         print(f"push_demo: {err}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        print("push_demo: stopped by Ctrl-C or a signal; the graph was shut down",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
