@@ -12,7 +12,10 @@ nodes:
     package: osf_viperx
     executable: viperx_driver
     params_files: [package://osf_viperx/config/viperx_driver.yaml]
-    parameters: {mode: continuous}
+    # The simulated arm's joint states come from the bridge, which also renders three
+    # 640x480 cameras on the same two cores: a gap of 0.5 s (the real arm's bound) happened
+    # mid-episode and halted the arm until resumed.
+    parameters: {mode: continuous, joint_state_timeout: 2.0}
   camera_ingest:
     package: osf_perception
     executable: camera_ingest
@@ -22,6 +25,7 @@ nodes:
     package: osf_perception
     executable: estimator
     params_files: [package://osf_perception/config/estimator.yaml]
+    parameters: {torch_threads: 1}   # the continuous bridge's renders keep a core busy
     respawn: true
   planner:
     package: osf_planner

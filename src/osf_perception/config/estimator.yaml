@@ -12,6 +12,7 @@
     lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
+    torch_threads: 0          # 0 = one per core; 1 where a continuous world renders
     initial.sigma: 0.2
     initial.population: 500
     initial.iterations: 10

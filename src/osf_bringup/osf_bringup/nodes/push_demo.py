@@ -28,6 +28,7 @@ from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
 
 from osf_bringup.demo import (
     choose_dynamics,
@@ -129,6 +130,27 @@ class DemoClient(Node):
         self.pusher_path[:] = [tuple(start.pusher_position[:2])]
         return start, scene.header.stamp
 
+    def ready_arm(self, timeout: float = 20.0) -> None:
+        """Where an arm driver runs (``viperx_driver``), resume it as its operator would and
+        wait until it is ready: it halts on a late joint state (the world's reset can be one)
+        and then refuses every command until resumed. Resume is a no-op on a ready arm."""
+        if not any(n.name == "viperx_driver" for n in self.graph.graph.nodes):
+            return
+        client = self.create_client(Trigger, "/viperx_driver/resume")
+        deadline = time.monotonic() + timeout
+        message = "no answer"
+        while time.monotonic() < deadline:
+            try:
+                answer = replies.call_service(self, client, Trigger.Request(), timeout=5,
+                                              attempt=2)
+                message = answer.message
+                if answer.success and message.endswith("is ready"):
+                    return
+            except replies.NoReply as err:
+                message = str(err)
+            self.settle(0.5)
+        raise RuntimeError(f"the arm driver did not become ready: {message}")
+
     def wait_for_scene(self, stamp, timeout: float) -> None:
         """Until the planner's scene of the world's state ``stamp`` (lock-step) or of a later
         one (a continuous world runs on and stamps every frame anew) has arrived."""
@@ -195,6 +217,7 @@ def run_episode(client: DemoClient, args, names: list[str],
     if client.overlays:
         write_png(Path(args.estimate_plot.replace("{when}", "start")),
                   conv.image_to_numpy(client.overlays[-1], "rgb8")[..., ::-1])
+    client.ready_arm()
     t0 = time.monotonic()
     result = client.push_to_goal(goal, args.actions, args.timeout)
     seconds = time.monotonic() - t0

@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import torch
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -54,6 +55,7 @@ class EstimatorSettings:
     lost_after: float = 0.3
     state_file: str = ""
     warm_start_age: float = 30.0
+    torch_threads: int = 0      # 0: torch's default (one per core)
 
 
 PARAMETERS = {
@@ -70,6 +72,9 @@ PARAMETERS = {
     "state_file": "where the latest estimate is kept for a restarted estimator's warm start "
                   "(relative: in the cache); empty = nowhere",
     "warm_start_age": "a kept estimate older than this many seconds is not used, s",
+    "torch_threads": "torch threads for rendering and the searches; 0 = one per core. Where "
+                     "another node keeps a core busy (a continuous world rendering its "
+                     "cameras), more threads than free cores wait on each other",
 }
 SEARCH_PARAMETERS = {
     "sigma": "CMA-ES sigma",
@@ -122,6 +127,10 @@ class Estimator(Node):
 
     def _read_parameters(self) -> tuple[EstimatorSettings, TrackerSettings]:
         s = declare_settings(self, EstimatorSettings(), PARAMETERS)
+        if s.torch_threads < 0:
+            raise ValueError(f"torch_threads must be 0 (default) or more, got {s.torch_threads}")
+        if s.torch_threads:
+            torch.set_num_threads(s.torch_threads)
 
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
             return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
