@@ -157,7 +157,7 @@ class Tracker:
         centres = mask_centres(obs, len(self.names))
         st.strays = []
         if first:
-            result = self._initial(obs)
+            result = self._search_anew(obs)
         else:
             start = self._tracking_start(obs, centres) if masks else st.poses
             result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates)
@@ -187,9 +187,14 @@ class Tracker:
             return last
         moved = last.copy()
         moved[known, :3] += motion[known]
-        losses = object_losses(self.models, np.stack([last, moved]), obs)
-        better = losses[1] < losses[0]
-        return np.where(better[:, None], moved, last)
+        return self._better_per_object(last, moved, obs)
+
+    def _better_per_object(self, poses: np.ndarray, other: np.ndarray,
+                           obs: ObservedViews) -> np.ndarray:
+        """Per object, its pose in ``poses`` or in ``other`` (N, 7), whichever matches its
+        masks better (two scenes rendered)."""
+        losses = object_losses(self.models, np.stack([poses, other]), obs)
+        return np.where((losses[1] < losses[0])[:, None], other, poses)
 
     @property
     def light_due(self) -> bool:
@@ -229,8 +234,7 @@ class Tracker:
             at_centres = tracked.poses.copy()
             seen = np.isfinite(centres[:, 0])
             at_centres[seen, :3] = centres[seen]
-            losses = object_losses(self.models, np.stack([tracked.poses, at_centres]), obs)
-            start = np.where((losses[1] < losses[0])[:, None], at_centres, tracked.poses)
+            start = self._better_per_object(tracked.poses, at_centres, obs)
             found = refine_estimate(replace(tracked, poses=start), self.models, obs, s.refine,
                                     seed=s.seed + self.state.updates, objects=strays)
             # A box found standing where it lies (a warm start across a reset) scored ~0.2
@@ -239,7 +243,7 @@ class Tracker:
             if self._matches(object_losses(self.models, found.poses[None], obs)[0]):
                 self.state.found_narrowly += 1
                 return found
-        return self._initial(obs)
+        return self._search_anew(obs)
 
     def _matches(self, losses: np.ndarray) -> bool:
         """Whether per-object losses are those of a track, not of a lost one; a scene the
@@ -253,6 +257,12 @@ class Tracker:
         result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
             result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
+        return result
+
+    def _search_anew(self, obs: ObservedViews) -> PoseEstimate:
+        """The initial search on the tracked scene, its per-object losses kept as the floor
+        ``_matches`` allows (a goal's search, ``estimate_goal``, leaves them as they are)."""
+        result = self._initial(obs)
         if obs.labels is not None:
             self.state.floor = object_losses(self.models, result.poses[None], obs)[0]
         return result
