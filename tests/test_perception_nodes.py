@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import rclpy
 from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
 
 from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
@@ -73,6 +74,10 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
                            "/osf/goal": SceneState, "/sim/ground_truth": SceneState})
     bad = node.create_publisher(Observation, "/osf/observation", 5)
     goal_client = node.create_client(SetGoalFromImage, "/osf/set_goal_from_image")
+    overlay_client = node.create_client(Trigger, "/osf/debug/render_overlay")
+    scene_stamps = []
+    node.create_subscription(SceneState, "/osf/scene", lambda m: scene_stamps.append(
+        conv.time_to_seconds(m.header.stamp)), 10)
     with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
             NodeProcess(estimator_command, domain_id) as e:
         try:
@@ -82,8 +87,15 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
             assert all(0 < o.confidence <= 1 for o in scene.objects)
             light = latest.wait("/osf/light", 30.0)
             assert light.header.frame_id == "table" and np.isfinite(light.loss)
-            overlay = latest.wait("/osf/debug/overlay", 30.0)
+            # The overlay is not streamed (it slowed the planner's replans) but drawn on
+            # request, with the header of the observation whose estimate it shows.
+            assert "/osf/debug/overlay" not in latest.msgs
+            answer = call(node, overlay_client, Trigger.Request())
+            assert answer.success, answer.message
+            overlay = latest.wait("/osf/debug/overlay", 10.0)
             assert (overlay.width, overlay.height, overlay.encoding) == (128, 128, "rgb8")
+            stamp = conv.time_to_seconds(overlay.header.stamp)
+            spin_until(node, lambda: stamp in scene_stamps, 10.0, "the overlay's scene")
 
             # An observation from the ingest is 3 views at 128x128 with the bridge's masks.
             observation = latest.msgs["/osf/observation"]

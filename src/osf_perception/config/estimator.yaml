@@ -13,6 +13,7 @@
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
     torch_threads: 0          # 0 = one per core; 1 where a continuous world renders
+    overlay_period: 0.0       # s between streamed debug overlays; 0 = only on request
     initial.sigma: 0.2
     initial.population: 500
     initial.iterations: 10

@@ -151,6 +151,32 @@ class DemoClient(Node):
             self.settle(0.5)
         raise RuntimeError(f"the arm driver did not become ready: {message}")
 
+    def estimate_picture(self, timeout: float) -> np.ndarray | None:
+        """The estimator's latest estimate drawn over its first camera (BGR), asked for: it
+        is not streamed, since a render beside the planner's replan slowed that down. None
+        (and a line saying why) where the estimator cannot give one."""
+        client = self.create_client(Trigger, "/osf/debug/render_overlay")
+        before = len(self.overlays)
+        try:
+            answer = replies.call_service(self, client, Trigger.Request(), timeout=timeout,
+                                          attempt=timeout)
+        except replies.NoReply as err:
+            print(f"push_demo: no picture of the estimate: {err}", flush=True)
+            return None
+        finally:
+            self.destroy_client(client)
+        if not answer.success:
+            print(f"push_demo: no picture of the estimate: {answer.message}", flush=True)
+            return None
+        deadline = time.monotonic() + 10.0
+        while len(self.overlays) == before and time.monotonic() < deadline:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        if len(self.overlays) == before:
+            print("push_demo: the estimator drew the estimate, but the picture did not arrive",
+                  flush=True)
+            return None
+        return conv.image_to_numpy(self.overlays[-1], "rgb8")[..., ::-1]
+
     def wait_for_scene(self, stamp, timeout: float) -> None:
         """Until the planner's scene of the world's state ``stamp`` (lock-step) or of a later
         one (a continuous world runs on and stamps every frame anew) has arrived."""
@@ -214,9 +240,10 @@ def run_episode(client: DemoClient, args, names: list[str],
         t0 = time.monotonic()
         client.wait_for_scene(start_stamp, args.timeout)
         print(f"push_demo: first estimate in {time.monotonic() - t0:.0f} s", flush=True)
-    if client.overlays:
-        write_png(Path(args.estimate_plot.replace("{when}", "start")),
-                  conv.image_to_numpy(client.overlays[-1], "rgb8")[..., ::-1])
+        # Answered once the estimator's light search (right after the first scene) is done.
+        picture = client.estimate_picture(args.timeout)
+        if picture is not None:
+            write_png(Path(args.estimate_plot.replace("{when}", "start")), picture)
     client.ready_arm()
     t0 = time.monotonic()
     result = client.push_to_goal(goal, args.actions, args.timeout)
@@ -224,9 +251,10 @@ def run_episode(client: DemoClient, args, names: list[str],
     client.settle()
     truth = conv.scene_to_arrays(client.truth[-1])
     estimate = None if args.ground_truth else conv.scene_to_arrays(client.scenes[-1])
-    if client.overlays:
-        write_png(Path(args.estimate_plot.replace("{when}", "end")),
-                  conv.image_to_numpy(client.overlays[-1], "rgb8")[..., ::-1])
+    if not args.ground_truth:
+        picture = client.estimate_picture(60.0)
+        if picture is not None:
+            write_png(Path(args.estimate_plot.replace("{when}", "end")), picture)
     return EpisodeRecord(start, goal_poses, result, seconds, truth, estimate,
                          np.array(client.pusher_path))
 

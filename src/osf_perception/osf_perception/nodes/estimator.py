@@ -2,9 +2,11 @@
 
 Loads the KiloOSF model of every configured object, estimates the poses of the first observation
 (and then the light), tracks every later one, and publishes the scene with each object's bbox
-from its occupancy and a confidence from the loss, plus a debug overlay of the estimate drawn over
-the first view. Serves light re-estimation and goal-from-image. Bad input is logged and the last
-good estimate kept.
+from its occupancy and a confidence from the loss. A debug overlay of the estimate drawn over the
+first view goes out on request (``/osf/debug/render_overlay``) and, if ``overlay_period`` is
+set, streamed while someone listens: one costs about as much as a tracking step, and rendered
+after every scene it ran beside the planner's replan and made that twice as slow. Serves light
+re-estimation and goal-from-image. Bad input is logged and the last good estimate kept.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 import torch
 from rclpy.node import Node
 from sensor_msgs.msg import Image
+from std_srvs.srv import Trigger
 
 from osf_common.cache import default_cache_dir
 from osf_common.nodes.parameters import declare, declare_settings
@@ -56,6 +59,7 @@ class EstimatorSettings:
     state_file: str = ""
     warm_start_age: float = 30.0
     torch_threads: int = 0      # 0: torch's default (one per core)
+    overlay_period: float = 0.0  # s between streamed overlays; 0: only on request
 
 
 PARAMETERS = {
@@ -75,6 +79,9 @@ PARAMETERS = {
     "torch_threads": "torch threads for rendering and the searches; 0 = one per core. Where "
                      "another node keeps a core busy (a continuous world rendering its "
                      "cameras), more threads than free cores wait on each other",
+    "overlay_period": "stream the debug overlay at most this often (s) while /osf/debug/overlay "
+                      "has a subscriber; 0 = only on /osf/debug/render_overlay (each costs "
+                      "about one tracking step, beside the planner's replan in lock-step)",
 }
 SEARCH_PARAMETERS = {
     "sigma": "CMA-ES sigma",
@@ -105,6 +112,8 @@ class Estimator(Node):
             if s.background_dir else None
         self.tracker = Tracker(models, tracker_settings, backgrounds)
         self.latest_views = None
+        self._latest_header = None
+        self._overlay_time = -float("inf")
         self.state_file = (Path(default_cache_dir()) / s.state_file).expanduser() \
             if s.state_file else None
         if self.state_file is not None:
@@ -122,6 +131,7 @@ class Estimator(Node):
         self.create_subscription(Observation, "/osf/observation", self._on_observation, 2)
         self.create_service(EstimateLight, "/osf/estimate_light", self._on_estimate_light)
         self.create_service(SetGoalFromImage, "/osf/set_goal_from_image", self._on_goal)
+        self.create_service(Trigger, "/osf/debug/render_overlay", self._on_render_overlay)
         self.get_logger().info(f"estimating {', '.join(s.objects)} with {s.preset} models "
                                f"from {model_dir}")
 
@@ -131,6 +141,9 @@ class Estimator(Node):
             raise ValueError(f"torch_threads must be 0 (default) or more, got {s.torch_threads}")
         if s.torch_threads:
             torch.set_num_threads(s.torch_threads)
+        if not s.overlay_period >= 0:
+            raise ValueError(f"overlay_period must be 0 (off) or more seconds, got "
+                             f"{s.overlay_period}")
 
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
             return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
@@ -176,7 +189,7 @@ class Estimator(Node):
         except (EstimationError, ValueError) as err:
             self.get_logger().error(f"observation {msg.step}: {err}")
             return
-        self.latest_views = views
+        self.latest_views, self._latest_header = views, msg.header
         if st.found_narrowly > narrow:
             self.get_logger().info(f"observation {msg.step}: tracking left "
                                    f"{', '.join(st.strays)} off the masks"
@@ -200,7 +213,13 @@ class Estimator(Node):
                 self.get_logger().error(f"cannot keep the estimate in {self.state_file}: {err}",
                                         throttle_duration_sec=10.0)
         self._update_light(views, msg)
-        self._publish_overlay(views[0], msg.header)
+        self._stream_overlay(views[0], msg.header)
+
+    def _stream_overlay(self, view, header) -> None:
+        period = self.settings.overlay_period
+        if period > 0 and self.overlay_pub.get_subscription_count() > 0 \
+                and time.monotonic() - self._overlay_time >= period:
+            self._publish_overlay(view, header)
 
     def _update_light(self, views, msg: Observation) -> None:
         """After the first scene, so the planner need not wait for the light search."""
@@ -229,9 +248,11 @@ class Estimator(Node):
             st.light.intensity, st.light_fit.loss), stamp)
 
     def _publish_overlay(self, view, header) -> None:
+        self._overlay_time = time.monotonic()
         cam = conv.CameraArrays(view.camera_name, view.intrinsics, view.table_from_camera)
-        out = render_views(self.tracker.models, self.tracker.state.poses, [cam],
-                           self.tracker.state.light)
+        with torch.no_grad():
+            out = render_views(self.tracker.models, self.tracker.state.poses, [cam],
+                               self.tracker.state.light)
         rgb = view.rgb.astype(np.float32) / 255.0
         drawn = out.alpha[0].numpy()[..., None]
         blend = rgb * (1 - 0.6 * drawn) + out.rgb[0].numpy() * 0.6 * drawn
@@ -251,6 +272,18 @@ class Estimator(Node):
         response.light = self._light_msg(self.get_clock().now().to_msg())
         self.light_pub.publish(response.light)
         response.success, response.message = True, f"light loss {estimate.loss:.4f}"
+        return response
+
+    def _on_render_overlay(self, request, response):
+        """The latest estimate over the first view of its observation, on /osf/debug/overlay
+        with that observation's header (so a caller knows which state it shows)."""
+        if self.latest_views is None or self.tracker.state.poses is None:
+            response.success, response.message = False, "no estimate yet"
+            return response
+        self._publish_overlay(self.latest_views[0], self._latest_header)
+        response.success = True
+        response.message = f"overlay of observation stamped " \
+                           f"{conv.time_to_seconds(self._latest_header.stamp):.3f}"
         return response
 
     def _on_goal(self, request, response):
