@@ -194,7 +194,7 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
             for seed in todo:
                 goal = sample_task(world, seed, names)
                 tasks[seed] = (goal, world.object_poses(), world.pusher_position()[:2])
-        rclpy.init()
+        rclpy.init(domain_id=args.domain_id)
         # On ground truth the bridge's /sim/ground_truth is remapped onto /osf/scene.
         client = Client("/osf/scene" if mode == "ground_truth" else "/sim/ground_truth")
         launcher = start_graph(mode, names, args, cache, store / "logs")
