@@ -107,7 +107,10 @@ MESSAGE_TYPES = {
     "/samples/calibrated_camera": CalibratedCamera, "/samples/calibration": CameraCalibration,
     "/samples/light": LightEstimate, "/samples/object_state": ObjectState,
     "/samples/scene_state": SceneState, "/samples/mask_labels": MaskLabels,
+    "/samples/latched": CameraCalibration,
 }
+# Published once by the peer, transient local, before its services exist (not in MESSAGES).
+LATCHED_TOPIC = "/samples/latched"
 
 
 def reset_request() -> ResetEpisode.Request:

@@ -2,7 +2,8 @@
 
 Publishes every sample message, serves every sample service (answering the sample response when
 the request arrived intact, or naming the first differing field), and serves the sample action
-(checks the goal, sends FEEDBACK_STEPS feedbacks, returns the sample result).
+(checks the goal, sends FEEDBACK_STEPS feedbacks, returns the sample result). Before any of that
+it publishes the sample calibration once, latched (transient local), for a late subscriber.
 """
 
 import time
@@ -10,6 +11,7 @@ import time
 import rclpy
 from rclpy.action import ActionServer
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 
 from osf_interfaces.action import PushToGoal
 
@@ -20,6 +22,11 @@ from ros_harness import message_differences
 class SamplePeer(Node):
     def __init__(self):
         super().__init__("sample_peer")
+        # Sent once, before the services exist: whoever sees a service ready subscribes late.
+        self._latched = self.create_publisher(
+            samples.MESSAGE_TYPES[samples.LATCHED_TOPIC], samples.LATCHED_TOPIC,
+            QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
+        self._latched.publish(samples.calibration())
         self._pubs = [(self.create_publisher(samples.MESSAGE_TYPES[t], t, 10), make)
                       for t, make in samples.MESSAGES.items()]
         self.create_timer(0.2, self._publish)

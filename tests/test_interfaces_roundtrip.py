@@ -16,6 +16,7 @@ from ros_harness import (
     message_differences,
     python_script,
     send_goal,
+    spin_until,
     wait_for_message,
 )
 
@@ -64,11 +65,12 @@ def test_action_goal_feedback_result_round_trip(peer_node):
 
 
 def test_transient_local_reaches_a_late_subscriber(peer_node):
-    """The calibration is latched: a node that starts after it was sent still gets it."""
-    pub_qos = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-    from osf_interfaces.msg import CameraCalibration
-
-    pub = peer_node.create_publisher(CameraCalibration, "/samples/latched", pub_qos)
-    pub.publish(samples.calibration())
-    received = wait_for_message(peer_node, CameraCalibration, "/samples/latched", qos=pub_qos)
+    """The calibration is latched: a node that subscribes after another process sent it (once,
+    before its services came up) still gets it."""
+    name, (srv_type, _, _) = next(iter(samples.SERVICES.items()))
+    client = peer_node.create_client(srv_type, name)
+    spin_until(peer_node, client.service_is_ready, 30.0, "the sample peer's services")
+    received = wait_for_message(peer_node, samples.MESSAGE_TYPES[samples.LATCHED_TOPIC],
+                                samples.LATCHED_TOPIC, qos=QoSProfile(
+                                    depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
     assert message_differences(samples.calibration(), received) == []

@@ -7,6 +7,7 @@ import pytest
 import rclpy
 from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PointStamped, TwistStamped
+from rcl_interfaces.msg import Log
 from rclpy.action import ActionClient
 
 from osf_interfaces import conversions as conv
@@ -122,6 +123,9 @@ def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
                              np.array([[0.08, 0.03, 0.105]]), np.ones(1),
                              np.array([-0.15, 0.0, 0.002]), 0)
     pusher_pub = node.create_publisher(PointStamped, "/pusher/state", 10)
+    logs = []
+    node.create_subscription(Log, "/rosout", lambda m: logs.append(m.msg)
+                             if m.name == "planner" else None, 50)
 
     def publish_scene():
         stamp = node.get_clock().now().to_msg()
@@ -136,12 +140,19 @@ def test_a_stale_scene_stops_the_pusher_and_bad_goals_are_refused(ros_context,
                        and pusher_pub.get_subscription_count() > 0, 60.0, "the planner")
             bad = conv.SceneArrays(["024_bowl"], box[1], scene.bbox_min, scene.bbox_max,
                                    np.ones(1))
-            publish_scene()
-            time.sleep(0.2)
+            # The bad goal meets a scene (sent until the planner says it refused the goal),
+            # then the good one comes: ordered by what the planner logs, not by sleeps.
             goal_pub.publish(conv.arrays_to_scene(bad))     # not in the scene: refused
+            last = [0.0]
+
+            def refused():
+                if time.monotonic() - last[0] > 0.1:
+                    last[0] = time.monotonic()
+                    publish_scene()
+                return any("lacks the goal's objects 024_bowl" in m for m in logs)
+            spin_until(node, refused, 30, "the planner's refusal of the bad goal")
             goal = conv.SceneArrays([box[0]], box[1] + [0.06, 0, 0, 0, 0, 0, 0],
                                     scene.bbox_min, scene.bbox_max, np.ones(1))
-            time.sleep(0.3)
             publish_scene()
             scene_sent = time.monotonic()
             goal_pub.publish(conv.arrays_to_scene(goal))
