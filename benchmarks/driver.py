@@ -14,9 +14,13 @@
    physics step; `path_err_mm_mean` is the distance to that path regardless of timing. The peer
    is the bridge's floating cylinder given the same commands from the same start.
 3. `watchdog_stop_s`: the driver node against the fake arm_controller over ROS, continuous mode,
-   command_timeout 0.2 s: commands at 20 Hz for 1 s, then none; the time from the last command
-   to the last joint state in which the tip still moved (> 0.1 mm in 10 ms), median over
-   --stops repeats (target: within 0.3 s).
+   command_timeout 0.2 s, once the driver says the arm is ready: commands at 20 Hz for 1 s toward
+   the workspace's centre line (so no push ends clipped at the workspace's edge), then none; the
+   time from the last command to the last joint state in which the tip still moved (> 0.1 mm
+   in 10 ms), median over --stops repeats (target: within 0.3 s). A stop in which the tip was
+   not moving when the last command went out measured nothing: it is counted as failed, never
+   as a stop in 0 s (two such, pushes clipped at the edge after commands refused while the arm
+   was still moving to its ready pose, once pulled the median down).
 Usage: source tools/env.sh && python benchmarks/driver.py [--trials 5] [--stops 5]
 """
 
@@ -218,19 +222,29 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
 
 
 # --- 3. Watchdog ---------------------------------------------------------------------------
-def watchdog_stops(stops: int) -> list[float]:
+def watchdog_stops(stops: int) -> tuple[list[float], int]:
+    """(stop times, s; how many stops measured nothing)."""
     import rclpy
     from geometry_msgs.msg import PointStamped, TwistStamped
+    from std_srvs.srv import Trigger
 
-    from ros_harness import NodeProcess, executable, private_context, python_script, spin_until
+    from ros_harness import (
+        NodeProcess,
+        call_service,
+        executable,
+        private_context,
+        python_script,
+        spin_until,
+    )
 
-    out = []
+    out, failed = [], 0
     with private_context() as (context, domain_id):
         node = rclpy.create_node("watchdog_bench", context=context)
         states = []
         node.create_subscription(PointStamped, "/pusher/state", lambda m: states.append(
             (time.monotonic(), np.array([m.point.x, m.point.y]))), 50)
         pub = node.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
+        resume = node.create_client(Trigger, "/viperx_driver/resume")
         driver = [executable("osf_viperx", "viperx_driver"), "--ros-args",
                   "-p", "mode:=continuous", "-p", "command_timeout:=0.2",
                   "-p", "sleep_on_shutdown:=false"]
@@ -240,18 +254,23 @@ def watchdog_stops(stops: int) -> list[float]:
             end = time.monotonic() + seconds
             spin_until(node, lambda: time.monotonic() >= end, seconds + 5, "time")
 
+        def ready() -> bool:   # commands sent before this are refused (the arm is moving)
+            answer = call_service(node, resume, Trigger.Request(), timeout=60)
+            return answer.success and answer.message.endswith("is ready")
+
         try:
             with NodeProcess(fake, domain_id), NodeProcess(driver, domain_id):
-                ready = np.array([0.0, 0.15])
-                spin_until(node, lambda: states and np.linalg.norm(states[-1][1] - ready)
-                           < 0.002, 60, "the ready pose")
-                spin_for(0.3)
-                for k in tqdm(range(stops), desc="watchdog stops", unit="stop"):
-                    v = (0.0, -0.12) if k % 2 == 0 else (0.0, 0.12)
+                deadline = time.monotonic() + 60
+                while not ready():
+                    if time.monotonic() > deadline:
+                        raise RuntimeError("the driver never said the arm is ready")
+                    spin_for(0.2)
+                for _ in tqdm(range(stops), desc="watchdog stops", unit="stop"):
+                    toward_centre = -0.12 if states[-1][1][1] > 0 else 0.12
                     for _ in range(20):
                         msg = TwistStamped()
                         msg.header.frame_id = "table"
-                        msg.twist.linear.x, msg.twist.linear.y = v
+                        msg.twist.linear.y = toward_centre
                         pub.publish(msg)
                         last_command = time.monotonic()
                         spin_for(0.05)
@@ -260,11 +279,13 @@ def watchdog_stops(stops: int) -> list[float]:
                     stamps = np.array([t for t, _ in states[first - 1:]])
                     tips = np.array([p for _, p in states[first - 1:]])
                     moved = np.linalg.norm(np.diff(tips, axis=0), axis=1) > 1e-4
-                    out.append(float(stamps[1:][moved].max() - last_command) if moved.any()
-                               else 0.0)
+                    if moved.any() and moved[0]:
+                        out.append(float(stamps[1:][moved].max() - last_command))
+                    else:
+                        failed += 1
         finally:
             node.destroy_node()
-    return out
+    return out, failed
 
 
 def main() -> None:
@@ -291,9 +312,10 @@ def main() -> None:
     figures["tracking_err_mm_max"] = float(max(t["tracking_err_mm_max"] for t in trials))
     figures["tracking_err_ratio_vs_cylinder"] = (figures["tracking_err_mm_mean"]
                                                  / figures["peer_cylinder_tracking_err_mm_mean"])
-    stops = watchdog_stops(args.stops)
-    figures["watchdog_stop_s"] = statistics.median(stops)
-    figures["watchdog_stop_s_max"] = max(stops)
+    stops, failed = watchdog_stops(args.stops)
+    figures["watchdog_stop_s"] = statistics.median(stops) if stops else None
+    figures["watchdog_stop_s_max"] = max(stops) if stops else None
+    figures["watchdog_stops_failed"] = failed
     write_results("driver", figures, notes={
         "targets": {"watchdog_stop_s": "<= 0.3 (command_timeout 0.2)"},
         "tracking": f"{args.trials} trials x {ACTIONS} actions open loop, {args.preset} "
