@@ -289,6 +289,8 @@ def main() -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=30, help="trials of the 3-object modes")
     p.add_argument("--trials-other", type=int, default=10, help="trials with 2 and 4 objects")
+    p.add_argument("--trials-open-loop", type=int, default=None,
+                   help="open-loop trials; default: --trials")
     p.add_argument("--actions", type=int, default=EPISODE_ACTIONS)
     p.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     p.add_argument("--kiloosf", default="full", choices=("quick", "full"))
@@ -302,8 +304,8 @@ def main() -> None:
     root = cache / "benchmarks" / "closed_loop" / key
     figures = {}
     for mode in args.modes:
-        trials = args.trials if mode in ("perception", "ground_truth", "open_loop") \
-            else args.trials_other
+        trials = {"objects_2": args.trials_other, "objects_4": args.trials_other,
+                  "open_loop": args.trials_open_loop or args.trials}.get(mode, args.trials)
         figures[mode] = figures_of(run_mode(mode, trials, args, cache, root / mode))
     if "perception" in figures and "ground_truth" in figures:
         figures["perception_over_ground_truth"] = (
