@@ -71,48 +71,71 @@ def test_params_normalise_quaternions_before_rendering():
         PoseSearch(0.1, 10, 1, loss="l2")
 
 
-def test_initial_search_never_ends_worse_than_it_started(models, scene):
-    world, observe = scene
-    obs = observe()
-    start = triangulate_masks(obs, len(models), models)
-    result = estimate_poses(models, obs, PoseSearch(0.02, 20, 2), None, seed=0)
-    assert result.loss <= score(models, start[None], obs, "iou")[0] + 1e-9
-    # Triangulated mask centroids already put every object within a few centimetres.
-    assert np.all(position_errors(start, world.object_poses()) < 0.04)
+# Pushes of one object at a time in three directions, as a planner's actions would move them.
+PUSHES = [(0.02, 0.0), (0.0, -0.02), (-0.014, 0.014)]
 
 
-def test_initial_estimate_from_masks_then_tracking_a_push(models, scene):
-    world, observe = scene
-    truth = world.object_poses()
-    first = estimate_poses(models, observe(), INITIAL_MASKS, None, seed=0)
-    assert np.all(position_errors(first.poses, truth) < 0.02), position_errors(first.poses, truth)
-    # Push the first object 2 cm along +x, as a planner's action would.
+def pushed(truth: np.ndarray, k: int, push) -> np.ndarray:
     moved = truth.copy()
-    moved[0, 0] += 0.02
-    world.reset(NAMES, moved, settle_steps=60)
-    truth = world.object_poses()
-    tracked = estimate_poses(models, observe(), TRACKING_MASKS, first.poses, seed=1)
-    assert np.all(position_errors(tracked.poses, truth) < 0.02)
-    assert tracked.seconds < first.seconds
+    moved[k, :2] += push
+    return moved
 
 
-def test_tracking_a_push_by_appearance_with_masks_in_the_first_frame_only(models, scene):
+def assert_followed(tracked: list[np.ndarray], truths, starts):
+    """Each pushed object's error against a tracker that returns its start (the no-motion
+    baseline, measured here): at most 0.6 of it in every push and half of it on average.
+    Objects not pushed stay within 1.2 cm."""
+    ratios = []
+    for k, (est, truth, start) in enumerate(zip(tracked, truths, starts, strict=True)):
+        error, baseline = position_errors(est, truth), position_errors(start, truth)
+        ratios.append(error[k] / baseline[k])
+        assert np.all(np.delete(error, k) < 0.012), (k, error)
+    assert max(ratios) <= 0.6 and np.mean(ratios) <= 0.5, ratios
+
+
+def test_initial_estimate_improves_on_triangulated_masks_then_tracks_pushes(models, scene):
     world, observe = scene
-    start = world.object_poses()
+    truth0 = world.object_poses()
+    obs = observe()
+    # As the estimator makes it: the appendix's joint stage, then the narrow per-object one.
+    # (In this scene the joint stage alone returns its start unchanged: issue 16, point 9.)
+    first = refine_estimate(estimate_poses(models, obs, INITIAL_MASKS, None, seed=0), models,
+                            obs, REFINE_MASKS, seed=0)
+    # Triangulated mask centroids, the search's start, put every object within a few
+    # centimetres; the search must do better on the simulator's truth, not only on its loss.
+    start = triangulate_masks(obs, len(models), models)
+    before, after = position_errors(start, truth0), position_errors(first.poses, truth0)
+    assert np.all(before < 0.04) and np.all(after < 0.02), (before, after)
+    assert after.mean() <= 0.7 * before.mean(), (before, after)
+    assert first.loss < score(models, start[None], obs, "iou")[0]
+    tracked, truths = [], []
+    for k, push in enumerate(PUSHES):
+        world.reset(NAMES, pushed(truth0, k, push), settle_steps=60)
+        truths.append(world.object_poses())
+        result = estimate_poses(models, observe(), TRACKING_MASKS, first.poses, seed=1)
+        tracked.append(result.poses)
+        assert result.seconds < first.seconds
+    assert_followed(tracked, truths, [first.poses] * len(PUSHES))
+    world.reset(NAMES, truth0, settle_steps=60)  # as the other tests expect the scene
+
+
+def test_tracking_pushes_by_appearance_with_masks_in_the_first_frame_only(models, scene):
+    world, observe = scene
+    truth0 = world.object_poses()
     # The last estimate: the truth off by a few millimetres (the initial search is tested above).
-    last = start.copy()
+    last = truth0.copy()
     last[:, :3] += np.random.default_rng(5).normal(0.0, 0.003, (len(last), 3))
-    moved = start.copy()
-    moved[0, 1] -= 0.02
-    world.reset(NAMES, moved, settle_steps=60)
-    truth = world.object_poses()
-    later = observe()
-    unmasked = ObservedViews(later.cameras, later.rgb, None, later.light, later.background)
     assert TRACKING_APPEARANCE.loss == "mse" and TRACKING_APPEARANCE.image_size == 32
-    tracked = estimate_poses(models, unmasked, TRACKING_APPEARANCE, last, seed=2)
-    assert np.all(position_errors(tracked.poses, truth) < 0.02), \
-        position_errors(tracked.poses, truth)
-    world.reset(NAMES, start, settle_steps=60)  # as the other tests expect the scene
+    tracked, truths = [], []
+    for k, push in enumerate(PUSHES):
+        world.reset(NAMES, pushed(truth0, k, push), settle_steps=60)
+        truths.append(world.object_poses())
+        later = observe()
+        unmasked = ObservedViews(later.cameras, later.rgb, None, later.light, later.background)
+        tracked.append(estimate_poses(models, unmasked, TRACKING_APPEARANCE, last,
+                                      seed=2).poses)
+    assert_followed(tracked, truths, [last] * len(PUSHES))
+    world.reset(NAMES, truth0, settle_steps=60)  # as the other tests expect the scene
 
 
 def test_any_renderer_can_score_the_search():

@@ -10,6 +10,9 @@ from std_srvs.srv import Trigger
 from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import SetGoalFromImage
+from osf_perception.estimation.pose import triangulate_masks
+from osf_perception.estimation.tracker import observation_from_views
+from osf_perception.kiloosf.renderer import RenderLight
 
 from ros_harness import REPO, NodeProcess, call_service, executable, spin_until
 
@@ -60,7 +63,7 @@ def estimator_command(quick_models):
             "-p", "torch_threads:=1"]
 
 
-def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
+def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, quick_models,
                                                                 estimator_command):
     context, domain_id = ros_context
     node = rclpy.create_node("chain_test", context=context)
@@ -82,8 +85,17 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context,
             NodeProcess(estimator_command, domain_id) as e:
         try:
             scene = latest.wait("/osf/scene", 150.0)
-            errors = position_errors(scene, latest.msgs["/sim/ground_truth"])
+            truth = latest.msgs["/sim/ground_truth"]
+            errors = position_errors(scene, truth)
             assert max(errors.values()) < 0.03, errors
+            # What the search adds beyond its start, the masks' triangulated centroids
+            # (which alone come within ~1.2 cm): on the simulator's truth, not its own loss.
+            views = [conv.view_to_arrays(v) for v in latest.msgs["/osf/observation"].views]
+            start = triangulate_masks(observation_from_views(views, NAMES, RenderLight(), True),
+                                      len(NAMES), [quick_models(n)[0] for n in NAMES])
+            before = np.linalg.norm(start[:, :3] - conv.scene_to_arrays(truth).poses[:, :3],
+                                    axis=1)
+            assert np.mean(list(errors.values())) <= 0.7 * before.mean(), (errors, before)
             assert all(0 < o.confidence <= 1 for o in scene.objects)
             light = latest.wait("/osf/light", 30.0)
             assert light.header.frame_id == "table" and np.isfinite(light.loss)
