@@ -99,7 +99,7 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, qui
             assert all(0 < o.confidence <= 1 for o in scene.objects)
             light = latest.wait("/osf/light", 30.0)
             assert light.header.frame_id == "table" and np.isfinite(light.loss)
-            # The overlay is not streamed (it slowed the planner's replans) but drawn on
+            # The overlay is not streamed (it cost more than the tracking) but drawn on
             # request, with the header of the observation whose estimate it shows.
             assert "/osf/debug/overlay" not in latest.msgs
             answer = call(node, overlay_client, Trigger.Request())

@@ -153,7 +153,7 @@ class DemoClient(Node):
 
     def estimate_picture(self, timeout: float) -> np.ndarray | None:
         """The estimator's latest estimate drawn over its first camera (BGR), asked for: it
-        is not streamed, since a render beside the planner's replan slowed that down. None
+        is not streamed, since a render after every scene cost more than the tracking. None
         (and a line saying why) where the estimator cannot give one."""
         client = self.create_client(Trigger, "/osf/debug/render_overlay")
         before = len(self.overlays)

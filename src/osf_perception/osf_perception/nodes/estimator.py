@@ -4,9 +4,9 @@ Loads the KiloOSF model of every configured object, estimates the poses of the f
 (and then the light), tracks every later one, and publishes the scene with each object's bbox
 from its occupancy and a confidence from the loss. A debug overlay of the estimate drawn over the
 first view goes out on request (``/osf/debug/render_overlay``) and, if ``overlay_period`` is
-set, streamed while someone listens: one costs about as much as a tracking step, and rendered
-after every scene it ran beside the planner's replan and made that twice as slow. Serves light
-re-estimation and goal-from-image. Bad input is logged and the last good estimate kept.
+set, streamed while someone listens: rendered after every scene it took three times the CPU of
+the tracking (76 % of the estimator's, profiled in ``make demo``). Serves light re-estimation
+and goal-from-image. Bad input is logged and the last good estimate kept.
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ PARAMETERS = {
                      "cameras), more threads than free cores wait on each other",
     "overlay_period": "stream the debug overlay at most this often (s) while /osf/debug/overlay "
                       "has a subscriber; 0 = only on /osf/debug/render_overlay (each costs "
-                      "about one tracking step, beside the planner's replan in lock-step)",
+                      "more CPU than a tracking step)",
 }
 SEARCH_PARAMETERS = {
     "sigma": "CMA-ES sigma",
