@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -65,14 +66,20 @@ class NodeProcess:
         self.proc: subprocess.Popen | None = None
 
     def __enter__(self) -> NodeProcess:
-        self.proc = subprocess.Popen(self.command, env=self.env, stdout=subprocess.PIPE,
+        # A file, not a pipe: a node that logs more than a pipe holds would block on a write
+        # nobody reads until it stops, and then not stop.
+        self._log = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(self.command, env=self.env, stdout=self._log,
                                      stderr=subprocess.STDOUT, text=True)
         return self
 
     def output(self) -> str:
         """Everything the process printed; only once it has stopped."""
         assert self.proc is not None
-        return self.proc.stdout.read() if self.proc.poll() is not None else ""
+        if self.proc.poll() is None:
+            return ""
+        self._log.seek(0)
+        return self._log.read()
 
     def stop(self, timeout: float = 10.0) -> int:
         assert self.proc is not None

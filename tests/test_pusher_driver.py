@@ -171,6 +171,24 @@ def test_sleep_parks_the_arm_and_resume_brings_it_back(kinematics):
         assert driver.state == READY
 
 
+def test_the_park_from_anywhere_in_the_workspace_is_short(kinematics):
+    # The viperx_driver node waits for this move when stopped; its docstring states the bound.
+    config = DriverConfig()
+    driver = PusherDriver(kinematics, config, log=lambda level, text: None)
+    x0, x1, y0, y1 = config.workspace
+    longest = 0.0
+    for x in np.linspace(x0, x1, 4):
+        for y in np.linspace(y0, y1, 4):
+            for z in (config.push_height, config.approach_height):
+                q = kinematics.solve([x, y, z], driver._guess(np.array([x, y, z])))
+                driver.joint_state(q, 0.0)
+                driver.plan = None  # as if halted there
+                path = driver.sleep(0.0)
+                np.testing.assert_allclose(path.sample(path.end)[0], SLEEP_POSE, atol=1e-6)
+                longest = max(longest, path.end - path.start)
+    assert 2.0 < longest <= 5.8
+
+
 def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
     driver, sim, logs = ready_arm(kinematics)
     with sim:

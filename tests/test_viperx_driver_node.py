@@ -2,6 +2,7 @@
 vx300s behind joint_trajectory_controller semantics), driven over ROS."""
 
 import math
+import re
 import time
 
 import numpy as np
@@ -107,8 +108,16 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     # second. Receipt times carry this process's own delays (0.302 s seen on a loaded run), so
     # the bound is on the behaviour, not the speed (benchmarks/driver.py times it).
     assert last_motion - last_command < 0.6
-    # Stopping the node parks the arm in the sleep pose, slowly.
+    # Stopping the node parks the arm in the sleep pose, slowly, and the node exits when the
+    # move should be done: within the move's logged duration (at most 5.8 s, checked in
+    # test_pusher_driver.py) plus its shut-down, on a loaded machine too (the wait is on the
+    # clock; a second SIGINT or a kill would end it sooner, never a clean stop).
+    asked = time.monotonic()
     assert proc.stop(timeout=30) == 0
+    took = time.monotonic() - asked
+    moves = re.findall(r"moving to the sleep pose \((\d+\.\d) s\)", proc.output())
+    assert len(moves) == 1, moves
+    assert took < float(moves[0]) + 3.0, f"stopping took {took:.1f} s"
     spin_until(arm.node, lambda: arm.joints is not None and np.abs(
         arm.joints - SLEEP_POSE).max() < 0.02, 15, "the sleep pose")
 

@@ -23,3 +23,4 @@
     tool_offset: [0.10, 0.0, 0.0]        # m, pusher tip in the end-effector frame
     start_on_launch: true
     sleep_on_shutdown: true
+    park_timeout: 10.0        # s, longest wait for the park on shut-down

@@ -3,9 +3,12 @@
 The real-world twin of the pybullet bridge: the same /pusher/cmd_vel in and /pusher/state out
 (the tip, by forward kinematics of /<robot>/joint_states). On the first joint state it moves the
 arm slowly to the sleep pose and on to the ready pose, then takes commands; on shut-down it
-parks the arm in the sleep pose. Bad commands are refused with a logged reason, malformed
-joint states are ignored with a warning, and the node keeps serving; ~/stop halts the arm and
-refuses commands until ~/resume; ~/sleep parks it.
+parks the arm in the sleep pose and exits when the move should be done: from anywhere in the
+default workspace that move takes at most 5.8 s at the default transit_speed, and the wait is
+capped by ``park_timeout`` (10 s), so a stopped node exits within about that plus a second,
+loaded machine or not (the wait is on the clock, not on callbacks). Bad commands are refused
+with a logged reason, malformed joint states are ignored with a warning, and the node keeps
+serving; ~/stop halts the arm and refuses commands until ~/resume; ~/sleep parks it.
 """
 
 from __future__ import annotations
@@ -45,11 +48,14 @@ class DriverNodeSettings:
     control_rate: float = 50.0
     start_on_launch: bool = True
     sleep_on_shutdown: bool = True
+    park_timeout: float = 10.0      # s; the longest wait for the park on shut-down
     tool_offset: tuple[float, float, float] = PusherTool().offset
 
     def __post_init__(self):
         if not self.control_rate > 0:
             raise ValueError(f"control_rate must be positive, got {self.control_rate}")
+        if not self.park_timeout >= 0:
+            raise ValueError(f"park_timeout must be >= 0, got {self.park_timeout}")
 
 
 NODE_PARAMETERS = {
@@ -60,6 +66,8 @@ NODE_PARAMETERS = {
     "control_rate": "Hz of the watchdog and of continuous-mode path updates",
     "start_on_launch": "on the first joint state, move to sleep and then to the ready pose",
     "sleep_on_shutdown": "park the arm in the sleep pose when the node is stopped",
+    "park_timeout": "on shut-down, wait at most this long (s) for the park before exiting "
+                    "(the trajectory was sent; the controller finishes it)",
     "tool_offset": "pusher tip in the end-effector frame, m (the pusher runs along the "
                    "end-effector's x axis)",
 }
@@ -184,8 +192,9 @@ class ViperXDriver(Node):
         return self._service(response, lambda: self.driver.sleep(time.monotonic()), "sleep")
 
     # --- shut-down -------------------------------------------------------------------------
-    def park(self, timeout: float = 30.0) -> None:
-        """Send the arm to the sleep pose and wait (spinning) until it should be there."""
+    def park(self, timeout: float) -> None:
+        """Send the arm to the sleep pose and wait (spinning, so /pusher/state and the
+        tracking check go on) until it should be there, or ``timeout`` s."""
         if self.driver.measured is None or self.driver.state == ASLEEP:
             return
         if not self._try(lambda: self.driver.sleep(time.monotonic()), "shut-down move"):
@@ -201,7 +210,7 @@ class ViperXDriver(Node):
 
     def on_shutdown(self) -> None:
         if self.settings.sleep_on_shutdown and self.context.ok():
-            self.park()
+            self.park(self.settings.park_timeout)
 
 
 def main(args=None):
