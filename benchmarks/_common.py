@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
@@ -13,6 +14,21 @@ from pathlib import Path
 from osf_common.atomic import atomic_write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def code_digest(files) -> str:
+    """Of the named files (paths and contents), to key a benchmark's saved records: records
+    made by other code are never reused."""
+    h = hashlib.sha1()
+    for path in sorted(Path(f).resolve() for f in files):
+        h.update(str(path.relative_to(REPO)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def file_digest(path) -> str:
+    return hashlib.sha1(Path(path).read_bytes()).hexdigest()[:12]
 
 
 def machine() -> dict:

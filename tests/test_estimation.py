@@ -9,7 +9,7 @@ from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
-    INITIAL_MASKS,
+    INITIAL_START,
     REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
@@ -69,6 +69,8 @@ def test_params_normalise_quaternions_before_rendering():
     np.testing.assert_allclose(np.linalg.norm(poses[0, 0, 3:]), 1.0)
     with pytest.raises(ValueError, match="loss must be one of"):
         PoseSearch(0.1, 10, 1, loss="l2")
+    with pytest.raises(ValueError, match="iterations >= 0"):
+        PoseSearch(0.1, 10, -1)
 
 
 # Pushes of one object at a time in three directions, as a planner's actions would move them.
@@ -97,13 +99,15 @@ def test_initial_estimate_improves_on_triangulated_masks_then_tracks_pushes(mode
     world, observe = scene
     truth0 = world.object_poses()
     obs = observe()
-    # As the estimator makes it: the appendix's joint stage, then the narrow per-object one.
-    # (In this scene the joint stage alone returns its start unchanged: issue 16, point 9.)
-    first = refine_estimate(estimate_poses(models, obs, INITIAL_MASKS, None, seed=0), models,
-                            obs, REFINE_MASKS, seed=0)
+    # As the estimator makes it by default: the triangulated start with no joint search (the
+    # appendix's joint stage, INITIAL_MASKS, returned it unchanged here: issue 16, point 9),
+    # then the narrow per-object one.
+    stage = estimate_poses(models, obs, INITIAL_START, None, seed=0)
+    first = refine_estimate(stage, models, obs, REFINE_MASKS, seed=0)
     # Triangulated mask centroids, the search's start, put every object within a few
     # centimetres; the search must do better on the simulator's truth, not only on its loss.
     start = triangulate_masks(obs, len(models), models)
+    np.testing.assert_array_equal(stage.poses, start)
     before, after = position_errors(start, truth0), position_errors(first.poses, truth0)
     assert np.all(before < 0.04) and np.all(after < 0.02), (before, after)
     assert after.mean() <= 0.7 * before.mean(), (before, after)

@@ -55,7 +55,6 @@ def estimator_command(quick_models):
         quick_models(name)
     return [executable("osf_perception", "estimator"), "--ros-args",
             "-p", f"model_dir:={quick_models.cache / 'kiloosf'}", "-p", "preset:=quick",
-            "-p", "initial.population:=80", "-p", "initial.iterations:=4",
             "-p", "light.population:=12", "-p", "light.iterations:=2",
             # A continuous bridge renders beside it, as in sim_arm_perception.yaml: with two
             # torch threads and a busy job beside the test, the light search (24 renders)

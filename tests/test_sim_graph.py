@@ -48,7 +48,6 @@ def graph_file(tmp_path, quick_models, dynamics_cache):
     path.write_text(yaml.safe_dump(doc))
     overrides = {
         "estimator": {"model_dir": str(quick_models.cache / "kiloosf"), "preset": "quick",
-                      "initial.population": 80, "initial.iterations": 4,
                       "light.population": 12, "light.iterations": 2,
                       "state_file": str(tmp_path / "last_scene.json")},
         # MPPI cut to what an 8-action push needs (the appendix's 800 x 30 plans 4x longer)

@@ -1,6 +1,9 @@
 # Parameters of the estimator node; the searches are the appendix's (section 3.1, masks in all
-# frames). For masks in the first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse
-# and tracking.image_size 32, with background_dir set (the appearance loss renders over it).
+# frames) but for the initial one's iterations: 0 starts from the triangulated, yaw-swept mask
+# centroids with no joint search (ours; the appendix's 10 returned that start unchanged in the
+# estimation benchmark, for 26.6 s), and the refinement after it. For masks in the
+# first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse and tracking.image_size
+# 32, with background_dir set (the appearance loss renders over it).
 /estimator:
   ros__parameters:
     objects: ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
@@ -16,7 +19,7 @@
     overlay_period: 0.0       # s between streamed debug overlays; 0 = only on request
     initial.sigma: 0.2
     initial.population: 500
-    initial.iterations: 10
+    initial.iterations: 0     # 0 = no joint search (ours); the appendix: 10
     initial.loss: iou
     initial.image_size: 0     # 0 = as observed
     initial.per_object: false # the paper's joint search over all objects

@@ -37,7 +37,7 @@ class PoseSearch:
 
     sigma: float
     population: int
-    iterations: int
+    iterations: int                 # 0: no search, the start as it is (then the yaw sweep)
     loss: str = "iou"
     image_size: int | None = None   # render the population at this longer side, px (None: as
                                     # observed); the observation is area-resized to match
@@ -48,8 +48,8 @@ class PoseSearch:
     def __post_init__(self):
         if self.loss not in LOSSES:
             raise ValueError(f"loss must be one of {LOSSES}, got {self.loss!r}")
-        if self.sigma <= 0 or self.population < 2 or self.iterations < 1:
-            raise ValueError("sigma > 0, population >= 2 and iterations >= 1 are needed")
+        if self.sigma <= 0 or self.population < 2 or self.iterations < 0:
+            raise ValueError("sigma > 0, population >= 2 and iterations >= 0 are needed")
         if self.image_size is not None and self.image_size < 8:
             raise ValueError(f"image_size must be at least 8 px, got {self.image_size}")
         if self.yaw_sweep < 0 or self.yaw_sweep == 1:
@@ -72,6 +72,11 @@ REAL_FROM_PRIOR = PoseSearch(sigma=0.05, population=15, iterations=125, loss="io
 # of 24 yaws per object about the estimate, and the search once more from the winners.
 REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", per_object=True,
                           yaw_sweep=24)
+# Ours, the default initial stage: the triangulated, yaw-swept start with no joint search. In
+# the estimation benchmark the appendix's 500 x 10 (INITIAL_MASKS, 26.6 s of a 28.8 s
+# estimate) returned that start unchanged (``appendix_search_only.objects_moved_from_start``
+# in benchmarks/results/estimation.json); REFINE_MASKS after it does the work, in ~2 s.
+INITIAL_START = replace(INITIAL_MASKS, iterations=0)
 
 
 @dataclass
@@ -326,7 +331,7 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
 
     def search_blocks(x, best_loss, first_seed):
         nonlocal renders
-        for b, block in enumerate(blocks):
+        for b, block in enumerate(blocks if search.iterations else []):
             x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block,
                                             box[block], first_seed + b, history)
             renders += r

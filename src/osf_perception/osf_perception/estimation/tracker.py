@@ -30,7 +30,7 @@ from osf_common.atomic import atomic_write_json
 from osf_interfaces.arrays import CameraArrays, ViewArrays
 from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, estimate_light
 from osf_perception.estimation.pose import (
-    INITIAL_MASKS,
+    INITIAL_START,
     REFINE_MASKS,
     TRACKING_MASKS,
     ObservedViews,
@@ -50,7 +50,7 @@ class EstimationError(RuntimeError):
 
 @dataclass
 class TrackerSettings:
-    initial: PoseSearch = INITIAL_MASKS
+    initial: PoseSearch = INITIAL_START     # INITIAL_MASKS: the appendix's 500 x 10
     refine: PoseSearch | None = REFINE_MASKS
     tracking: PoseSearch = TRACKING_MASKS
     light: LightSearch | None = SIM_LIGHT
@@ -227,8 +227,8 @@ class Tracker:
         """Objects tracking left off their masks (pushed further than its sigma reaches, or a
         reset world): the narrow per-object search of those (the refinement, about a second
         each), each from its tracked pose or its tracked orientation at its masks' centre,
-        whichever matches better; the initial search (tens of seconds) only when the track is
-        lost (see the module's docstring)."""
+        whichever matches better; the initial search (a few seconds; tens with the appendix's
+        joint stage) only when the track is lost (see the module's docstring)."""
         s = self.settings
         if s.refine is not None and s.refine.loss == "iou":
             at_centres = tracked.poses.copy()

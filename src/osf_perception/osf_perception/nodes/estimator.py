@@ -30,7 +30,7 @@ from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import EstimateLight, SetGoalFromImage
 from osf_perception.estimation.light import SIM_LIGHT
 from osf_perception.estimation.pose import (
-    INITIAL_MASKS,
+    INITIAL_START,
     REFINE_MASKS,
     TRACKING_MASKS,
     PoseSearch,
@@ -86,7 +86,7 @@ PARAMETERS = {
 SEARCH_PARAMETERS = {
     "sigma": "CMA-ES sigma",
     "population": "population",
-    "iterations": "iterations",
+    "iterations": "iterations (initial: 0 = the triangulated start, no joint search)",
     "loss": "iou, mse or both",
     "image_size": ("render candidates at this longer side, px; 0 = the observation's size", 0),
     "per_object": "one search per object in turn, the others held (else all jointly)",
@@ -157,7 +157,7 @@ class Estimator(Node):
         refine = declare(self, "refine.enabled", True, "after the initial search, a narrow "
                          "per-object one (ours; false = the appendix's search only)")
         return s, TrackerSettings(
-            initial=search("initial", INITIAL_MASKS),
+            initial=search("initial", INITIAL_START),
             refine=search("refine", REFINE_MASKS) if refine else None,
             tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed,
             lost_after=s.lost_after or None)
