@@ -1,8 +1,9 @@
 """Planning: the PropNet dynamics' held-out rollouts, MPPI's replanning time, closed-loop pushing.
 
-1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on the held-out
-   trajectories of the preset's data, beside `no_motion_pos_err_mm` (predicting no motion) on
-   the same windows (target: at most a quarter of it).
+1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on a test split
+   used for nothing else (as many trajectories as the validation split that picked the best
+   epoch, made by the preset's recipe with their own data seed), beside `no_motion_pos_err_mm`
+   (predicting no motion) on the same windows (target: at most a quarter of it).
 2. `replan_s_median`: one MPPI replan as the planner makes it (800 samples x horizon 30,
    3 objects, `iterations` updates), from the start scenes of the first trials, and
    `update_s_median` one update alone; the peer is the same replan with every sampled scene
@@ -12,7 +13,8 @@
    standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m). The
    peer `closed_loop_gt_appendix_mppi`, same model and trials: one update per replan, costs
    scaled by their range (the planner before ours).
-Every trial's record is saved under the cache, so an interrupted run resumes.
+Every trial's record is saved under the cache, keyed by a digest of the planning code, the model
+file and the settings, so an interrupted run resumes and a changed planner never reuses them.
 Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--trials 30]
 """
 
@@ -34,14 +36,33 @@ from osf_bringup.trials import run_trial, sample_task
 from osf_common.cache import default_cache_dir
 from osf_common.task import EPISODE_ACTIONS
 from osf_planner.mppi import MPPIConfig
-from osf_planner.propnet.dataset import load_trajectories, split
+from osf_planner.propnet.dataset import load_trajectories
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
-from osf_planner.propnet.training import PRESETS, data_dir, evaluate, train_dynamics
+from osf_planner.propnet.training import PRESETS, TrainPreset, evaluate, train_dynamics
 from osf_planner.push_planner import CostConfig, PushPlanner
+from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_results  # noqa: E402
+from _common import REPO, code_digest, file_digest, write_results  # noqa: E402
+
+# Training data are generated with seed 0 (train_dynamics' default): the test trajectories'
+# own seed gives trajectories that neither training nor the choice of epoch saw.
+TEST_DATA_SEED = 1000
+# What the trials run: the planner, the simulator, the task, and this script.
+CODE = [*(REPO / "src" / "osf_planner" / "osf_planner").rglob("*.py"),
+        *(REPO / "src" / "osf_sim_bridge" / "osf_sim_bridge").rglob("*.py"),
+        REPO / "src" / "osf_bringup" / "osf_bringup" / "trials.py",
+        REPO / "src" / "osf_common" / "osf_common" / "task.py", Path(__file__)]
+
+
+def test_split(preset: TrainPreset, cache: Path):
+    """Test trajectories for this benchmark only, by the preset's recipe (made once, cached)."""
+    n = max(1, round(preset.trajectories * preset.validation))
+    folder = cache / "push_data" / f"{preset.name}_test_{n}x{preset.steps}_seed{TEST_DATA_SEED}"
+    generate_push_data(folder, PushDataConfig(n, preset.steps, seed=TEST_DATA_SEED,
+                                              world=preset.world, scene=preset.scene))
+    return load_trajectories(folder)
 
 
 def standard_error(a: np.ndarray) -> float:
@@ -109,13 +130,14 @@ def main() -> None:
     except DynamicsFileError:
         model, _ = train_dynamics(preset, cache)
 
-    # 1. Held-out rollouts.
-    _, val = split(load_trajectories(data_dir(cache, preset, 0)), preset.validation, 0)
-    held_out = evaluate(model, val.windows(preset.rollout))
+    # 1. Rollouts on the test split.
+    test = test_split(preset, cache).windows(preset.rollout)
+    held_out = evaluate(model, test)
 
     mppi, cost = MPPIConfig(), CostConfig()
     settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),
-                "cost": asdict(cost), "model": model_path(cache, preset.name).stat().st_mtime}
+                "cost": asdict(cost), "model": file_digest(model_path(cache, preset.name)),
+                "code": code_digest(CODE)}
     key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
     store = cache / "benchmarks" / "planning" / key
 
@@ -153,7 +175,7 @@ def main() -> None:
         "targets": {"rollout3_pos_err_mm": "<= no_motion_pos_err_mm / 4",
                     "replan_s_median": "<= 1.0", "closed_loop_gt.final_pos_err_m_mean": "<= 0.03"},
         "paper": "0.078 +- 0.0056 m final error with perception in the loop (30 trials)",
-        "preset": preset.name, "validation_windows": len(val.windows(preset.rollout)),
+        "preset": preset.name, "test_windows": len(test), "test_data_seed": TEST_DATA_SEED,
         "settings": settings, "records": str(store)})
 
 
