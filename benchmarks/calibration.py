@@ -2,7 +2,8 @@
 
 The scene (seed 0): the simulated table under a textured cloth, the ChArUco board face up at the
 centre, three objects; the three rig cameras of calib/sim_default.yaml and six extra views. Per
-pixel-noise level (0, 0.5, 1 px of Gaussian noise, seeded, on the detected board corners):
+pixel-noise level (0, 0.5, 1 px of Gaussian noise on the detected board corners, DRAWS seeded
+draws per level above 0, each figure their mean with the standard deviation under ``*_std``):
 - pnp: each rig camera's pose by PnP on its (noisy) board corners;
 - sfm: COLMAP's reconstruction of all nine images (its own features; the noise does not reach
   them) made metric by the similarity onto those noisy PnP poses: the paper's route.
@@ -44,12 +45,34 @@ from _common import write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 NOISE_PX = (0.0, 0.5, 1.0)
+DRAWS = 20  # per noise level above 0: one draw is one sample, and single ones were not monotonic
 
 
 def errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     mm = 1000 * float(np.linalg.norm(estimate[:3] - truth[:3]))
     turn = Rotation.from_quat(estimate[3:]).inv() * Rotation.from_quat(truth[3:])
     return mm, float(np.degrees(turn.magnitude()))
+
+
+def one_draw(rig, target, detections, recon, images, truth, noise: float, rng) -> dict:
+    """Both routes' errors (means over the rig cameras) for one draw of corner noise."""
+    pnp = {}
+    for cam in rig:
+        det = detections[cam.name]
+        noisy = det.image_points + rng.normal(0.0, noise, det.image_points.shape)
+        pnp[cam.name] = solve_pnp(det.table_points, noisy, cam.intrinsics,
+                                  max_rms_px=5.0).table_from_camera
+    sim = fit_similarity([recon.world_from_camera[f"{c.name}.png"] for c in rig],
+                         [pnp[c.name] for c in rig])
+    sfm = {c.name: sim.apply_pose(recon.world_from_camera[f"{c.name}.png"]) for c in rig}
+    out = {}
+    for route, poses in (("pnp", pnp), ("sfm", sfm)):
+        errs = np.array([errors(poses[c.name], truth[c.name]) for c in rig])
+        out[f"{route}_pos_err_mm"] = float(errs[:, 0].mean())
+        out[f"{route}_rot_err_deg"] = float(errs[:, 1].mean())
+    out["reproj_err_px"] = float(np.mean([
+        board_rms_px(target, images[f"{c.name}.png"], c.intrinsics, sfm[c.name]) for c in rig]))
+    return out
 
 
 def main() -> None:
@@ -74,27 +97,21 @@ def main() -> None:
         images = read_images(folder)
         recon = reconstruct(folder, rig[0].intrinsics)
         detections = {c.name: target.detect(images[f"{c.name}.png"], c.name) for c in rig}
-        figures = {k: {} for k in ("pnp_pos_err_mm", "pnp_rot_err_deg", "sfm_pos_err_mm",
-                                   "sfm_rot_err_deg", "reproj_err_px")}
+        names = ("pnp_pos_err_mm", "pnp_rot_err_deg", "sfm_pos_err_mm", "sfm_rot_err_deg",
+                 "reproj_err_px")
+        figures = {f"{k}{std}": {} for k in names for std in ("", "_std")}
         rng = np.random.default_rng(0)
         for noise in tqdm(NOISE_PX, desc="noise levels"):
-            pnp = {}
-            for cam in rig:
-                det = detections[cam.name]
-                noisy = det.image_points + rng.normal(0.0, noise, det.image_points.shape)
-                pnp[cam.name] = solve_pnp(det.table_points, noisy, cam.intrinsics,
-                                          max_rms_px=5.0).table_from_camera
-            sim = fit_similarity([recon.world_from_camera[f"{c.name}.png"] for c in rig],
-                                 [pnp[c.name] for c in rig])
-            sfm = {c.name: sim.apply_pose(recon.world_from_camera[f"{c.name}.png"]) for c in rig}
+            draws = {k: [] for k in names}
+            for _ in range(DRAWS if noise > 0 else 1):
+                for k, v in one_draw(rig, target, detections, recon, images, truth, noise,
+                                     rng).items():
+                    draws[k].append(v)
             key = f"{noise:g}"
-            for route, poses in (("pnp", pnp), ("sfm", sfm)):
-                errs = np.array([errors(poses[c.name], truth[c.name]) for c in rig])
-                figures[f"{route}_pos_err_mm"][key] = float(errs[:, 0].mean())
-                figures[f"{route}_rot_err_deg"][key] = float(errs[:, 1].mean())
-            figures["reproj_err_px"][key] = float(np.mean([
-                board_rms_px(target, images[f"{c.name}.png"], c.intrinsics, sfm[c.name])
-                for c in rig]))
+            for k, values in draws.items():
+                figures[k][key] = float(np.mean(values))
+                figures[f"{k}_std"][key] = float(np.std(values, ddof=1)) if len(values) > 1 \
+                    else 0.0
     figures["runtime_s"] = runtime["sfm"]
     figures["runtime_s_pnp"] = runtime["pnp"]
     figures["speed_ratio_sfm_vs_pnp"] = runtime["sfm"] / runtime["pnp"]
@@ -110,7 +127,8 @@ def main() -> None:
                  "(calib/sim_default.yaml, 640x480) + 6 extra views",
         "noise": "Gaussian, on the detected board corners (PnP input); COLMAP's own features "
                  "are the images' and see no noise",
-        "keys": "per noise level in px"})
+        "keys": "per noise level in px; *_std: standard deviation over the draws",
+        "draws_per_level": {f"{n:g}": (DRAWS if n > 0 else 1) for n in NOISE_PX}})
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@
    of the simulated tip (PyBullet's own kinematics) from where the commands put it at the same
    instant (the integrated velocities, clipped to the workspace as the driver clips), over every
    physics step; `path_err_mm_mean` is the distance to that path regardless of timing. The peer
-   is the bridge's floating cylinder given the same commands from the same start.
+   is the bridge's floating cylinder given the same commands from the same start; where the
+   pushed objects end (`final_pos_err_arm_over_cylinder`, mean final object error to the goal,
+   arm over cylinder) says whether the arm does the cylinder's job.
 3. `watchdog_stop_s`: the driver node against the fake arm_controller over ROS, continuous mode,
    command_timeout 0.2 s, once the driver says the arm is ready: commands at 20 Hz for 1 s toward
    the workspace's centre line (so no push ends clipped at the workspace's edge), then none; the
@@ -310,8 +312,13 @@ def main() -> None:
                 "peer_cylinder_tracking_err_mm_mean"):
         figures[key] = float(np.mean([t[key] for t in trials]))
     figures["tracking_err_mm_max"] = float(max(t["tracking_err_mm_max"] for t in trials))
-    figures["tracking_err_ratio_vs_cylinder"] = (figures["tracking_err_mm_mean"]
-                                                 / figures["peer_cylinder_tracking_err_mm_mean"])
+    # No ratio of the two tracking errors: the cylinder follows its path to float precision in
+    # some trials (1e-12 mm), and a ratio over ~0 says nothing. What the peer is for: the same
+    # commands through the arm and through the cylinder, the same task outcome.
+    for key in ("arm_final_pos_err_m", "cylinder_final_pos_err_m", "initial_pos_err_m"):
+        figures[f"{key}_mean"] = float(np.mean([t[key] for t in trials]))
+    figures["final_pos_err_arm_over_cylinder"] = (figures["arm_final_pos_err_m_mean"]
+                                                  / figures["cylinder_final_pos_err_m_mean"])
     stops, failed = watchdog_stops(args.stops)
     figures["watchdog_stop_s"] = statistics.median(stops) if stops else None
     figures["watchdog_stop_s_max"] = max(stops) if stops else None
