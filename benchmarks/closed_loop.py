@@ -14,7 +14,8 @@ reset to a given arrangement, 50 actions, the error measured on the simulator's 
 Time per action is split, on this client's clock, into render (command seen -> the world's new
 pusher state), ingest (-> its observation), estimate (-> the scene of that state) and plan (->
 the next command). Every trial is saved under the cache as it ends, keyed by a digest of the
-code, the models and the settings, so an interrupted run resumes.
+code, the mode's models and the settings, so an interrupted run resumes and a mode added later
+reuses the others' trials.
 Targets (issue 15): perception <= 0.04 m (half the paper's 0.078 m), within 1.3x of ground
 truth, <= 2.0 s per action.
 Usage: source tools/env.sh && python benchmarks/closed_loop.py [--trials 30] [--modes ...]
@@ -59,9 +60,8 @@ from osf_planner.push_planner import position_errors
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_results  # noqa: E402
+from _common import REPO, code_digest, file_digest, write_results  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 FOURTH_OBJECT = "004_sugar_box"
 MODES = ("perception", "ground_truth", "open_loop", "objects_2", "objects_4")
@@ -78,20 +78,11 @@ NOT_RUN = ("src/osf_viperx/", "src/osf_bringup/osf_bringup/nodes/",
            "src/osf_bringup/osf_bringup/demo.py", "src/osf_bringup/osf_bringup/weights.py")
 
 
-def code_digest() -> str:
-    """Of every source, config and graph file the graph runs, and this script."""
-    h = hashlib.sha1()
-    files = sorted(p for p in (REPO / "src").rglob("*")
-                   if p.suffix in {".py", ".yaml", ".xml", ".msg", ".srv", ".action"}
-                   and not str(p.relative_to(REPO)).startswith(NOT_RUN))
-    for path in [*files, Path(__file__)]:
-        h.update(str(path.relative_to(REPO)).encode())
-        h.update(path.read_bytes())
-    return h.hexdigest()[:12]
-
-
-def file_digest(path: Path) -> str:
-    return hashlib.sha1(Path(path).read_bytes()).hexdigest()[:12]
+def graph_code() -> list[Path]:
+    """Every source, config and graph file the graph runs, and this script."""
+    return [*(p for p in (REPO / "src").rglob("*")
+              if p.suffix in {".py", ".yaml", ".xml", ".msg", ".srv", ".action"}
+              and not str(p.relative_to(REPO)).startswith(NOT_RUN)), Path(__file__)]
 
 
 class Client(Node):
@@ -264,16 +255,15 @@ def figures_of(records: list[dict]) -> dict:
     return out
 
 
-def check_models(args, cache: Path) -> dict:
-    """The digests of the models the run uses; a clear error naming the training command when
+def check_models(args, cache: Path, mode: str) -> dict:
+    """The digests of the models ``mode`` uses; a clear error naming the training command when
     one is missing."""
     try:
         PropNetDynamics.load(model_path(cache, args.dynamics))
     except DynamicsFileError as err:
         sys.exit(f"closed_loop: {err}\n  train it: train_dynamics --preset {args.dynamics}")
     digests = {"dynamics": file_digest(model_path(cache, args.dynamics))}
-    for name in sorted({n for m in args.modes for n in mode_objects(m)} if any(
-            m != "ground_truth" for m in args.modes) else []):
+    for name in sorted(mode_objects(mode)) if mode != "ground_truth" else []:
         path = kiloosf_path(cache, name, args.kiloosf)
         try:
             KiloOSF.load(path, name)
@@ -298,15 +288,20 @@ def main() -> None:
     p.add_argument("--domain-id", type=int, default=77)
     args = p.parse_args()
     cache = default_cache_dir()
-    settings = {"code": code_digest(), "models": check_models(args, cache),
-                "actions": args.actions, "kiloosf": args.kiloosf, "dynamics": args.dynamics}
-    key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
-    root = cache / "benchmarks" / "closed_loop" / key
-    figures = {}
+    code = code_digest(graph_code())
+    # Each mode's trials are keyed by what that mode runs: the code, its models, the settings
+    # (so adding a mode with a fourth object reuses the 3-object trials).
+    settings, stores, figures = {}, {}, {}
+    for mode in args.modes:
+        settings[mode] = {"code": code, "models": check_models(args, cache, mode),
+                          "actions": args.actions, "kiloosf": args.kiloosf,
+                          "dynamics": args.dynamics}
+        key = hashlib.sha1(json.dumps(settings[mode], sort_keys=True).encode()).hexdigest()[:12]
+        stores[mode] = str(cache / "benchmarks" / "closed_loop" / key / mode)
     for mode in args.modes:
         trials = {"objects_2": args.trials_other, "objects_4": args.trials_other,
                   "open_loop": args.trials_open_loop or args.trials}.get(mode, args.trials)
-        figures[mode] = figures_of(run_mode(mode, trials, args, cache, root / mode))
+        figures[mode] = figures_of(run_mode(mode, trials, args, cache, Path(stores[mode])))
     if "perception" in figures and "ground_truth" in figures:
         figures["perception_over_ground_truth"] = (
             figures["perception"]["final_pos_err_m_mean"]
@@ -314,7 +309,7 @@ def main() -> None:
     if "perception" in figures:
         figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
     write_results("closed_loop", figures, {
-        "settings": settings, "key": key, "store": str(root),
+        "settings": settings, "stores": stores,
         "targets": {"perception.final_pos_err_m_mean": 0.04, "perception_over_ground_truth": 1.3,
                     "s_per_action_median": 2.0},
         "paper": {"perception.final_pos_err_m_mean": 0.078, "se": 0.0056}})
