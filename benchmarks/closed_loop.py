@@ -91,8 +91,10 @@ class Client(Node):
     def __init__(self, truth_topic: str):
         super().__init__("closed_loop_benchmark")
         self.truth: list[SceneState] = []
+        self.scenes: list[SceneState] = []                 # what the planner is sent
         self.events: list[tuple[str, float, float]] = []   # (kind, stamp, received)
         self.create_subscription(SceneState, truth_topic, self.truth.append, 50)
+        self.create_subscription(SceneState, "/osf/scene", self.scenes.append, 50)
         self._note(TwistStamped, "/pusher/cmd_vel", "command")
         self._note(PointStamped, "/pusher/state", "state")
         self._note(Observation, "/osf/observation", "observation")
@@ -228,9 +230,30 @@ def run_trial(client: Client, launcher, names, seed, goal, start, pusher_xy, act
               "seconds": seconds, "stages": stage_seconds(client.events, since)}
     if perception:
         record["first_estimate_s"] = first_estimate
+        record["trace"] = trace(client, names, stamp)
     client.events.clear()
+    client.scenes.clear()
     client.truth[:-1] = []
     return record
+
+
+def trace(client: Client, names, since: float) -> dict:
+    """Per world state of the episode that got a scene: the estimate and the truth (poses in
+    ``names`` order, rounded to 0.1 mm), for reading a trial's failure afterwards."""
+    truth = {round(conv.time_to_seconds(m.header.stamp), 6): m for m in client.truth}
+    out = {"step": [], "estimate": [], "truth": [], "estimate_pos_err_m": []}
+    for msg in client.scenes:
+        stamp = round(conv.time_to_seconds(msg.header.stamp), 6)
+        if stamp < since - 1e-6 or stamp not in truth:
+            continue
+        est, true = conv.scene_to_arrays(msg), conv.scene_to_arrays(truth[stamp])
+        est_poses = est.poses[[est.names.index(n) for n in names]]
+        true_poses = true.poses[[true.names.index(n) for n in names]]
+        out["step"].append(int(true.step))
+        out["estimate"].append(np.round(est_poses, 4).tolist())
+        out["truth"].append(np.round(true_poses, 4).tolist())
+        out["estimate_pos_err_m"].append(float(position_errors(est_poses, true_poses).mean()))
+    return out
 
 
 def standard_error(a: np.ndarray) -> float:
@@ -252,6 +275,10 @@ def figures_of(records: list[dict]) -> dict:
     firsts = [r["first_estimate_s"] for r in records if "first_estimate_s" in r]
     if firsts:
         out["first_estimate_s_median"] = statistics.median(firsts)
+    traced = [e for r in records for e in r.get("trace", {}).get("estimate_pos_err_m", [])]
+    if traced:  # how far the scenes the planner got were from the truth, over every state
+        out["estimate_pos_err_m_mean"] = float(np.mean(traced))
+        out["estimate_pos_err_m_max"] = float(np.max(traced))
     return out
 
 
