@@ -262,13 +262,12 @@ def appendix_stage(objects, obs, truth, seed: int, scorer) -> dict:
             "appendix_refined_s": refined.seconds}
 
 
-def oracle(sequences, sim_light) -> dict:
+def oracle(sequences, sim_light, seed: int) -> dict:
     """The same searches from the same starts with PyBullet rendering the true shapes and the
     true light: the searches alone (no Tracker, which renders KiloOSF)."""
     truth0, obs0 = sequences["slow"]["frames"][0]
     shapes = [TrueShape(n) for n in OBJECTS]
     scorer = OracleScorer(OBJECTS, truth0, sim_light)
-    seed = 0
     try:
         start = estimate_poses(shapes, obs0, INITIAL_START, None, seed=seed, scorer=scorer)
         first = refine_estimate(start, shapes, obs0, REFINE_MASKS, seed=seed, scorer=scorer)
@@ -308,7 +307,7 @@ def run_scene(seed: int, models, steps: int, with_oracle: bool) -> dict:
               "speed": {name: seq["speed"] for name, seq in sequences.items()},
               "ours": ours(models, sequences, seed, light_dir)}
     if with_oracle:
-        record["oracle"] = oracle(sequences, sim_light)
+        record["oracle"] = oracle(sequences, sim_light, seed)
     return record
 
 
