@@ -27,6 +27,11 @@ def code_digest(files) -> str:
     return h.hexdigest()[:12]
 
 
+def settings_key(settings: dict) -> str:
+    """The folder name of a benchmark's saved records for these settings (code, models, ...)."""
+    return hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+
+
 def file_digest(path) -> str:
     return hashlib.sha1(Path(path).read_bytes()).hexdigest()[:12]
 

@@ -25,7 +25,6 @@ Usage: source tools/env.sh && python benchmarks/closed_loop.py [--trials 30] [--
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import statistics
 import sys
@@ -60,7 +59,7 @@ from osf_planner.push_planner import position_errors
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, write_results  # noqa: E402
+from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
 
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 FOURTH_OBJECT = "004_sugar_box"
@@ -323,12 +322,11 @@ def main() -> None:
         settings[mode] = {"code": code, "models": check_models(args, cache, mode),
                           "actions": args.actions, "kiloosf": args.kiloosf,
                           "dynamics": args.dynamics}
-        key = hashlib.sha1(json.dumps(settings[mode], sort_keys=True).encode()).hexdigest()[:12]
-        stores[mode] = str(cache / "benchmarks" / "closed_loop" / key / mode)
+        stores[mode] = cache / "benchmarks" / "closed_loop" / settings_key(settings[mode]) / mode
     for mode in args.modes:
         trials = {"objects_2": args.trials_other, "objects_4": args.trials_other,
                   "open_loop": args.trials_open_loop or args.trials}.get(mode, args.trials)
-        figures[mode] = figures_of(run_mode(mode, trials, args, cache, Path(stores[mode])))
+        figures[mode] = figures_of(run_mode(mode, trials, args, cache, stores[mode]))
     if "perception" in figures and "ground_truth" in figures:
         figures["perception_over_ground_truth"] = (
             figures["perception"]["final_pos_err_m_mean"]
@@ -336,7 +334,7 @@ def main() -> None:
     if "perception" in figures:
         figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
     write_results("closed_loop", figures, {
-        "settings": settings, "stores": stores,
+        "settings": settings, "stores": {m: str(p) for m, p in stores.items()},
         "targets": {"perception.final_pos_err_m_mean": 0.04, "perception_over_ground_truth": 1.3,
                     "s_per_action_median": 2.0},
         "paper": {"perception.final_pos_err_m_mean": 0.078, "se": 0.0056}})

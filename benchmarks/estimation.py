@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import hashlib
 import json
 import statistics
 import sys
@@ -70,7 +69,7 @@ from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, write_results  # noqa: E402
+from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
 
 # What the scenes run: the estimation and rendering code, and this script.
 _PERCEPTION = REPO / "src" / "osf_perception" / "osf_perception"
@@ -386,7 +385,7 @@ def main() -> None:
                 "searches": {k: asdict(v) for k, v in searches.items()},
                 "code": code_digest(CODE),
                 "models": [file_digest(model_path(cache, n, args.preset)) for n in OBJECTS]}
-    key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    key = settings_key(settings)
     store = cache / "benchmarks" / "estimation" / key
     store.mkdir(parents=True, exist_ok=True)
     records = []

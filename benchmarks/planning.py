@@ -21,7 +21,6 @@ Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--t
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import statistics
 import sys
@@ -44,7 +43,7 @@ from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, write_results  # noqa: E402
+from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
 
 # Training data are generated with seed 0 (train_dynamics' default): the test trajectories'
 # own seed gives trajectories that neither training nor the choice of epoch saw.
@@ -138,7 +137,7 @@ def main() -> None:
     settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),
                 "cost": asdict(cost), "model": file_digest(model_path(cache, preset.name)),
                 "code": code_digest(CODE)}
-    key = hashlib.sha1(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
+    key = settings_key(settings)
     store = cache / "benchmarks" / "planning" / key
 
     # 2. Replanning time, ours and the peer, on the first trials' start scenes.
