@@ -15,7 +15,8 @@ Time per action is split, on this client's clock, into render (command seen -> t
 pusher state), ingest (-> its observation), estimate (-> the scene of that state) and plan (->
 the next command). Every trial is saved under the cache as it ends, keyed by a digest of the
 code, the mode's models and the settings, so an interrupted run resumes and a mode added later
-reuses the others' trials.
+reuses the others' trials. A run of some ``--modes`` keeps the other modes' figures from the
+last JSON, each with the settings, command and date of the run that measured it (``notes.runs``).
 Targets (issue 15): perception <= 0.04 m (half the paper's 0.078 m), within 1.3x of ground
 truth, <= 2.0 s per action.
 Usage: source tools/env.sh && python benchmarks/closed_loop.py [--trials 30] [--modes ...]
@@ -59,7 +60,7 @@ from osf_planner.push_planner import position_errors
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
+from _common import REPO, RESULTS, code_digest, file_digest, settings_key, write_results  # noqa: E402
 
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 FOURTH_OBJECT = "004_sugar_box"
@@ -281,6 +282,33 @@ def figures_of(records: list[dict]) -> dict:
     return out
 
 
+def with_earlier_modes(figures: dict, notes: dict, path: Path) -> tuple[dict, dict]:
+    """A run of some modes keeps the figures of the modes it did not run from the last
+    ``closed_loop.json``, each with the settings (code digest, models), store, command and date
+    it was measured with, so one file holds every mode and says which run gave which."""
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return figures, notes
+    old_notes = earlier.get("notes", {})
+    old_settings = old_notes.get("settings", {})
+    old_runs = old_notes.get("runs", {})
+    for mode in MODES:
+        if mode in figures or mode not in earlier.get("figures", {}):
+            continue
+        figures[mode] = earlier["figures"][mode]
+        if "code" in old_settings:  # a file from before per-mode settings: one run, all modes
+            notes["settings"][mode] = old_settings
+            notes["stores"][mode] = f"{old_notes.get('store', '?')}/{mode}"
+            notes["runs"][mode] = {"command": earlier.get("command"), "date": earlier.get("date")}
+        else:
+            notes["settings"][mode] = old_settings.get(mode)
+            notes["stores"][mode] = old_notes.get("stores", {}).get(mode)
+            notes["runs"][mode] = old_runs.get(mode, {"command": earlier.get("command"),
+                                                      "date": earlier.get("date")})
+    return {m: figures[m] for m in MODES if m in figures}, notes
+
+
 def check_models(args, cache: Path, mode: str) -> dict:
     """The digests of the models ``mode`` uses; a clear error naming the training command when
     one is missing."""
@@ -327,6 +355,11 @@ def main() -> None:
         trials = {"objects_2": args.trials_other, "objects_4": args.trials_other,
                   "open_loop": args.trials_open_loop or args.trials}.get(mode, args.trials)
         figures[mode] = figures_of(run_mode(mode, trials, args, cache, stores[mode]))
+    run = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
+           "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    notes = {"settings": settings, "stores": {m: str(p) for m, p in stores.items()},
+             "runs": {mode: run for mode in args.modes}}
+    figures, notes = with_earlier_modes(figures, notes, RESULTS / "closed_loop.json")
     if "perception" in figures and "ground_truth" in figures:
         figures["perception_over_ground_truth"] = (
             figures["perception"]["final_pos_err_m_mean"]
@@ -334,7 +367,7 @@ def main() -> None:
     if "perception" in figures:
         figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
     write_results("closed_loop", figures, {
-        "settings": settings, "stores": {m: str(p) for m, p in stores.items()},
+        **notes,
         "targets": {"perception.final_pos_err_m_mean": 0.04, "perception_over_ground_truth": 1.3,
                     "s_per_action_median": 2.0},
         "paper": {"perception.final_pos_err_m_mean": 0.078, "se": 0.0056}})
