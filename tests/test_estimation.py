@@ -7,7 +7,7 @@ import pytest
 
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
-from osf_perception.estimation.light import SIM_LIGHT, estimate_light
+from osf_perception.estimation.light import REAL_LIGHT, SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REFINE_MASKS,
@@ -21,7 +21,7 @@ from osf_perception.estimation.pose import (
     score,
     triangulate_masks,
 )
-from osf_perception.kiloosf.renderer import RenderLight
+from osf_perception.kiloosf.renderer import RenderLight, render_views
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
@@ -253,3 +253,22 @@ def test_light_estimate_is_within_20_degrees(models, scene):
     d = np.asarray(estimate.light.direction) / np.linalg.norm(estimate.light.direction)
     truth = np.asarray(SIM_LIGHT_DIR) / np.linalg.norm(SIM_LIGHT_DIR)
     assert np.degrees(np.arccos(np.clip(d @ truth, -1, 1))) < 20
+
+
+def test_real_light_model_recovers_a_known_spotlight(models, scene):
+    """The appendix's 7-D spotlight search (50 x 15 at sigma 7.5, its bounds and start) on views
+    the models render under a spotlight off to one side: the light reaches the objects from
+    within 10 degrees of where it truly does."""
+    world, observe = scene
+    poses = world.object_poses()
+    obs = observe().resized(48)
+    truth = RenderLight(position=(0.6, -0.9, 1.2), look_at=(0.05, 0.0, 0.0), intensity=1.0)
+    rgb = render_views(models, poses, obs.cameras, truth).rgb.clamp(0, 1).numpy()
+    shone = ObservedViews(obs.cameras, (rgb * 255).round().astype(np.uint8), obs.labels)
+    estimate = estimate_light(models, poses, shone, REAL_LIGHT, seed=0)
+    assert estimate.light.position is not None and estimate.light.look_at is not None
+    centre = poses[:, :3].mean(axis=0)
+    got, want = (np.asarray(estimate.light.position) - centre,
+                 np.asarray(truth.position) - centre)
+    cos = got @ want / np.linalg.norm(got) / np.linalg.norm(want)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 10

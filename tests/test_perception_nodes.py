@@ -1,15 +1,18 @@
 """The perception chain over ROS: pybullet_bridge -> camera_ingest -> estimator, as installed
 executables, with quick KiloOSF models trained by this test session."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import rclpy
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
 from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
-from osf_interfaces.srv import SetGoalFromImage
+from osf_interfaces.srv import ResetEpisode, SetGoalFromImage
 from osf_perception.estimation.pose import triangulate_masks
 from osf_perception.estimation.tracker import observation_from_views
 from osf_perception.kiloosf.renderer import RenderLight
@@ -75,6 +78,7 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, qui
                            "/osf/debug/overlay": Image, "/osf/observation": Observation,
                            "/osf/goal": SceneState, "/sim/ground_truth": SceneState})
     bad = node.create_publisher(Observation, "/osf/observation", 5)
+    prior_pub = node.create_publisher(SceneState, "/osf/prior", 5)
     goal_client = node.create_client(SetGoalFromImage, "/osf/set_goal_from_image")
     overlay_client = node.create_client(Trigger, "/osf/debug/render_overlay")
     scene_stamps = []
@@ -142,12 +146,43 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, qui
             bad.publish(observation)
             spin_until(node, lambda: getattr(latest.msgs.get("/osf/scene"), "step", 0) == 1000,
                        60.0, "the scene of observation 1000")
+
+            # A detector's poses, each object 3 cm and 20 degrees off, start the next
+            # estimate (the appendix's 125 x 15); one without every object is refused.
+            truth = conv.scene_to_arrays(latest.msgs["/sim/ground_truth"])
+            prior = truth.poses.copy()
+            for k, heading in enumerate((0.3, 2.4, 4.4)):
+                prior[k, :2] += 0.03 * np.array([np.cos(heading), np.sin(heading)])
+                prior[k, 3:] = (Rotation.from_euler("z", 20, degrees=True)
+                                * Rotation.from_quat(prior[k, 3:])).as_quat()
+            prior_pub.publish(conv.arrays_to_scene(replace(
+                truth, names=NAMES[:2], poses=prior[:2], bbox_min=truth.bbox_min[:2],
+                bbox_max=truth.bbox_max[:2], confidence=truth.confidence[:2])))
+            prior_pub.publish(conv.arrays_to_scene(replace(truth, poses=prior)))
+            scenes = {}
+            for step in (1001, 1002):
+                observation.step = step
+                observation.header.stamp = node.get_clock().now().to_msg()
+                bad.publish(observation)
+                spin_until(node, lambda s=step: getattr(latest.msgs.get("/osf/scene"), "step",
+                                                        0) == s, 60.0, f"the scene of {step}")
+                scenes[step] = latest.msgs["/osf/scene"]
             assert all(p.proc.poll() is None for p in (b, e))
         finally:
             node.destroy_node()
         e.stop()
         log = e.output()
     assert "observation 0: the observation holds no usable views" in log, log
+    assert "ignoring the pose prior: it has no pose for 010_potted_meat_can" in log, log
+    # The prior is taken by the first observation after it arrives (1001, or 1002 were it
+    # late), and only by that one.
+    used = [step for step in scenes if f"observation {step}: estimated from the pose prior "
+            "(125 x 15)" in log]
+    assert len(used) == 1, log
+    # Within half the prior's 3 cm here (quick models at 128 px: the scene's own estimate is
+    # held to 3 cm above); the appendix's 1 cm from such a prior is test_tracker's.
+    errors = position_errors(scenes[used[0]], latest.msgs["/sim/ground_truth"])
+    assert max(errors.values()) < 0.015, errors
 
 
 def test_estimator_without_a_model_file_stops_with_a_reason(ros_context, tmp_path):
@@ -159,3 +194,109 @@ def test_estimator_without_a_model_file_stops_with_a_reason(ros_context, tmp_pat
         out = proc.output()
     assert proc.proc.returncode == 2
     assert f"{tmp_path}/003_cracker_box.quick.kiloosf.pt does not exist" in out
+
+
+def test_estimator_light_model_sets_its_search_and_a_wrong_one_is_refused(ros_context, tmp_path):
+    """One parameter picks the appendix's real spotlight search (50 x 15, sigma 7.5), read
+    before the models (the empty model folder then stops the node)."""
+    _, domain_id = ros_context
+    base = [executable("osf_perception", "estimator"), "--ros-args",
+            "-p", f"model_dir:={tmp_path}", "-p", "objects:=['003_cracker_box']"]
+    with NodeProcess([*base, "-p", "light.model:=real"], domain_id) as proc:
+        proc.proc.wait(60)
+        out = proc.output()
+    assert "light: the real model, 50 x 15 at sigma 7.5" in out, out
+    with NodeProcess([*base, "-p", "light.model:=spot"], domain_id) as proc:
+        proc.proc.wait(60)
+        out = proc.output()
+    assert proc.proc.returncode == 2
+    assert "light.model must be one of ['real', 'sim'] or none, got 'spot'" in out, out
+
+
+def test_background_masks_without_names_through_the_graph(ros_context, estimator_command):
+    """Lock-step bridge at the cameras' native 640x480 (its empty-table captures latched),
+    camera_ingest with background masks (blobs named object_k, the pusher left out), the
+    estimator: every object found within 1.5 cm and named right in the scene of seed 3, then
+    after a reset to seed 8 (the estimator labels the blobs at its last estimate, finds the
+    track lost and matches them anew)."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("background_test", context=context)
+    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+              "-p", "seed:=3", "-p", "settle_steps:=240"]
+    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
+              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}",
+              "-p", "mask_source:=background"]
+    latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
+                           "/osf/observation": Observation})
+    reset = node.create_client(ResetEpisode, "/sim/reset_episode")
+    with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
+            NodeProcess(estimator_command, domain_id) as e:
+        try:
+            found = {}
+            for scene in ("seed 3", "seed 8"):
+                if scene == "seed 3":
+                    truth = latest.wait("/sim/ground_truth", 60.0)
+                else:  # the reset's answer holds the new state, with the stamp it goes out by
+                    request = ResetEpisode.Request(seed=8, object_names=NAMES)
+                    answer = call(node, reset, request, 60.0)
+                    assert answer.success, answer.message
+                    truth = answer.scene
+                spin_until(node, lambda t=truth: (s := latest.msgs.get("/osf/scene")) is not None
+                           and s.header.stamp == t.header.stamp, 120.0, f"the scene of {scene}")
+                found[scene] = position_errors(latest.msgs["/osf/scene"], truth)
+            view = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
+            assert all(p.proc.poll() is None for p in (b, i, e))
+        finally:
+            node.destroy_node()
+    assert view.labels[0] == "object_1" and not set(view.labels) & set(NAMES)
+    assert all(max(errors.values()) < 0.015 for errors in found.values()), found
+
+
+def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context,
+                                                                     estimator_command):
+    """The first-mask graph mode: camera_ingest sends masks with the first observation only;
+    the estimator estimates from them, then tracks by appearance alone over the bridge's
+    latched empty-table captures, under the light it estimated (the appendix's 50 x 3). The
+    mustard bottle moved 2 cm (the world reset to that arrangement) is followed to within
+    1.5 cm, a third of not moving at all, every object judged on the simulator."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("first_mask_test", context=context)
+    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+              "-p", "seed:=3", "-p", "settle_steps:=240"]
+    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
+              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}",
+              "-p", "mask_frames:=first"]
+    estimator = [*estimator_command, "-p", "light.population:=50", "-p", "light.iterations:=3",
+                 "-p", "background_topic:=true", "-p", "tracking.loss:=mse",
+                 "-p", "tracking.population:=500", "-p", "tracking.image_size:=32"]
+    latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
+                           "/osf/light": LightEstimate, "/osf/observation": Observation})
+    reset = node.create_client(ResetEpisode, "/sim/reset_episode")
+    with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
+            NodeProcess(estimator, domain_id) as e:
+        try:
+            first = latest.wait("/osf/scene", 150.0)
+            truth = conv.scene_to_arrays(latest.msgs["/sim/ground_truth"])
+            assert conv.view_to_arrays(latest.msgs["/osf/observation"].views[0]).mask \
+                is not None
+            latest.wait("/osf/light", 60.0)   # tracking by appearance needs the light
+            moved = truth.poses.copy()
+            moved[1, :2] += (0.02, 0.0)
+            request = ResetEpisode.Request(object_names=NAMES, object_poses=[
+                conv.array_to_pose(p) for p in moved])
+            request.pusher_position.x, request.pusher_position.y = truth.pusher_position[:2]
+            answer = call(node, reset, request, 60.0)
+            assert answer.success, answer.message
+            spin_until(node, lambda: latest.msgs["/osf/scene"].header.stamp
+                       == answer.scene.header.stamp, 120.0, "the scene after the push")
+            observation = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
+            tracked = position_errors(latest.msgs["/osf/scene"], answer.scene)
+            still = position_errors(first, answer.scene)
+            assert all(p.proc.poll() is None for p in (b, i, e))
+        finally:
+            node.destroy_node()
+        log = e.output()
+    assert observation.mask is None          # after the first, no masks
+    assert "empty-table capture received" in log, log
+    assert max(tracked.values()) < 0.015, (tracked, still)
+    assert tracked[NAMES[1]] < still[NAMES[1]] / 3, (tracked, still)

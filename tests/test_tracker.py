@@ -6,11 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from osf_interfaces.arrays import ViewArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import LightSearch
-from osf_perception.estimation.pose import PoseSearch
+from osf_perception.estimation.pose import REAL_FROM_PRIOR, PoseSearch
 from osf_perception.estimation.tracker import Tracker, TrackerSettings, save_poses, saved_poses
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
@@ -105,6 +106,33 @@ def test_a_warm_start_tracks_without_the_initial_search(models, rig):
     assert errors(result.poses, truth).max() < 0.03
     with pytest.raises(ValueError, match="finite poses of shape \\(3, 7\\)"):
         restarted.warm_start(np.full((3, 7), np.nan))
+
+
+def test_a_detectors_prior_starts_the_estimate_once(models, rig):
+    """Each object 3 cm off (in its own direction) and 20 degrees off in yaw, as a detector's
+    poses might be: the appendix's 125 x 15 at sigma 0.05 alone (no refinement) brings every
+    object within 1 cm, in place of the initial search; the next update tracks as usual."""
+    _, observe = rig
+    tracker = Tracker(models, replace(SETTINGS, refine=None))
+    views, truth = observe(35)
+    rng = np.random.default_rng(35)
+    prior = truth.copy()
+    for k in range(len(prior)):
+        heading = rng.uniform(0, 2 * np.pi)
+        prior[k, :2] += 0.03 * np.array([np.cos(heading), np.sin(heading)])
+        prior[k, 3:] = (Rotation.from_euler("z", rng.choice([-20, 20]), degrees=True)
+                        * Rotation.from_quat(truth[k, 3:])).as_quat()
+    tracker.set_prior(prior)
+    result = tracker.update(views)
+    assert result.renders == REAL_FROM_PRIOR.iterations * REAL_FROM_PRIOR.population + 2
+    assert errors(result.poses, truth).max() < 0.01, errors(result.poses, truth)
+    assert tracker.state.from_prior == 1 and tracker.state.prior is None
+    tracked = tracker.update(views)
+    assert tracked.renders < result.renders / 10 and tracker.state.from_prior == 1
+    with pytest.raises(ValueError, match="a pose prior needs finite poses of shape"):
+        tracker.set_prior(prior[:2])
+    with pytest.raises(ValueError, match="with NaN or inf"):
+        tracker.set_prior(np.where(np.eye(3, 7, dtype=bool), np.nan, prior))
 
 
 def test_the_light_is_left_to_after_the_first_scene_then_searched_once(models, rig):

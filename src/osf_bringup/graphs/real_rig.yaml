@@ -2,6 +2,8 @@
 # empty-table captures, the calibrator's /osf/calibration, the estimator, the planner in
 # continuous timing and the ViperX 300 driver. Set the devices, the capture folder and the
 # models for your rig (or override: run_graph real_rig.yaml camera_ingest.background_dir:=...).
+# The estimator searches the light as the appendix's 7-D spotlight (light.model: real); a
+# detector publishing SceneState poses on /osf/prior starts its estimate from them.
 nodes:
   calibrator:
     package: osf_perception
@@ -20,7 +22,7 @@ nodes:
     package: osf_perception
     executable: estimator
     params_files: [package://osf_perception/config/estimator.yaml]
-    parameters: {preset: full, background_dir: calib/backgrounds}
+    parameters: {preset: full, background_dir: calib/backgrounds, light.model: real}
     respawn: true
   planner:
     package: osf_planner

@@ -7,7 +7,11 @@
     opencv_sources: [""]      # opencv: one device / video file / image folder per camera
     opencv_rate: 5.0
     mask_source: topic        # topic, background or none
-    background_dir: ""        # background: <camera>.png empty-table captures
+    mask_frames: all          # all, or first (then the estimator tracks by appearance)
+    background_dir: ""        # background: <camera>.png empty-table captures; "" = the
+                              # latched /cameras/<cam>/background (the pybullet bridge's)
+    pusher_radius: 0.015      # background: the pusher (about /pusher/state) kept out, m
+    pusher_length: 0.12
     width: 128                # estimation resolution (appendix section 3)
     height: 128
     stamp_tolerance: 0.05     # s

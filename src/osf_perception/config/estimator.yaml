@@ -10,6 +10,7 @@
     model_dir: ""             # "" = $OSF_PUSH_CACHE/kiloosf (~/.cache/osf-push/kiloosf)
     preset: quick             # quick or full models
     background_dir: ""        # <camera>.png empty-table captures; "" = none
+    background_topic: false   # true: the captures from the latched /cameras/<cam>/background
     cameras: ["cam0", "cam1", "cam2"]
     seed: 0
     lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
@@ -39,7 +40,12 @@
     tracking.image_size: 0
     tracking.per_object: false
     tracking.yaw_sweep: 0
-    light.model: sim          # sim, real or none
-    light.sigma: 0.8
-    light.population: 50
-    light.iterations: 3
+    prior.sigma: 0.05         # from a detector's poses on /osf/prior (appendix section 7)
+    prior.population: 15
+    prior.iterations: 125
+    prior.loss: iou
+    prior.image_size: 0
+    prior.per_object: false
+    prior.yaw_sweep: 0
+    light.model: sim          # sim, real or none; light.sigma, .population and .iterations
+                              # default by model (sim 0.8 / 50 / 3, real 7.5 / 15 / 50)

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from osf_interfaces.arrays import Intrinsics, scale_intrinsics
+from osf_interfaces.arrays import CameraArrays, Intrinsics, pose_to_matrix, scale_intrinsics
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -48,21 +48,65 @@ def resize_view(rgb: np.ndarray, mask: np.ndarray | None, intrinsics: Intrinsics
 
 
 def background_mask(frame: np.ndarray, empty: np.ndarray, threshold: float = 30.0,
-                    min_area: int = 30) -> np.ndarray:
+                    min_area: int = 30, exclude: np.ndarray | None = None,
+                    shadow: tuple[float, float] = (0.3, 0.97)) -> np.ndarray:
     """Label image of what differs from an empty-table capture: one label per blob, largest
-    first (0 = table). For when no segmenter or simulator provides masks."""
+    first (0 = table). For when no segmenter or simulator provides masks.
+
+    A pixel that is the capture uniformly darkened (every channel's ratio to the capture within
+    ``shadow`` and within 12 % of the others) is the table in an object's shadow, not an
+    object: a shadow cast on the table differed by 30-40 in the simulator and joined its
+    object's blob. Holes inside a blob (a label the colour of the table) are filled.
+    ``exclude`` (H, W) bool: pixels never foreground (the pusher, seen where it is known)."""
     if frame.shape != empty.shape:
         raise IngestError(f"background capture is {empty.shape}, frame {frame.shape}")
-    diff = np.linalg.norm(frame.astype(np.float32) - empty.astype(np.float32), axis=2)
-    fg = (diff > threshold).astype(np.uint8)
+    f, e = frame.astype(np.float32), empty.astype(np.float32)
+    diff = np.linalg.norm(f - e, axis=2)
+    ratio = (f + 1.0) / (e + 1.0)
+    darker = np.all((ratio >= shadow[0]) & (ratio <= shadow[1]), axis=2)
+    uniform = ratio.max(axis=2) - ratio.min(axis=2) <= 0.12 * ratio.mean(axis=2)
+    fg = ((diff > threshold) & ~(darker & uniform)).astype(np.uint8)
+    if exclude is not None:
+        if exclude.shape != fg.shape:
+            raise IngestError(f"exclusion mask is {exclude.shape}, frame {fg.shape}")
+        fg[exclude] = 0
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fg)
     order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1
              if stats[i, cv2.CC_STAT_AREA] >= min_area][:255]
     out = np.zeros(fg.shape, np.uint8)
     for rank, blob in enumerate(order, start=1):
-        out[labels == blob] = rank
+        out[_filled(labels == blob)] = rank
     return out
+
+
+def _filled(blob: np.ndarray) -> np.ndarray:
+    """The blob with every hole it encloses (what the border cannot reach) filled."""
+    outside = np.pad(~blob, 1, constant_values=True).astype(np.uint8)
+    cv2.floodFill(outside, None, (0, 0), 2)
+    return (outside[1:-1, 1:-1] != 2)
+
+
+def pusher_silhouette(camera: CameraArrays, width: int, height: int, tip: np.ndarray,
+                      radius: float, length: float) -> np.ndarray:
+    """(height, width) bool: where an upright cylinder of ``radius`` and ``length`` standing
+    on the table-frame point ``tip`` (the pusher, at its reported position) shows in a frame
+    of that size from ``camera``; all False when it lies behind the camera."""
+    intr = scale_intrinsics(camera.intrinsics, width, height)
+    angles = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
+    ring = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1) * radius
+    tip = np.asarray(tip, dtype=np.float64).reshape(3)
+    points = np.concatenate([tip + ring, tip + ring + [0.0, 0.0, length]])
+    camera_from_table = np.linalg.inv(pose_to_matrix(camera.table_from_camera))
+    in_camera = points @ camera_from_table[:3, :3].T + camera_from_table[:3, 3]
+    out = np.zeros((height, width), np.uint8)
+    if np.any(in_camera[:, 2] <= 1e-3):
+        return out.astype(bool)
+    rvec, _ = cv2.Rodrigues(camera_from_table[:3, :3])
+    pixels, _ = cv2.projectPoints(points, rvec, camera_from_table[:3, 3], intr.k, intr.d)
+    hull = cv2.convexHull(np.round(pixels.reshape(-1, 2)).astype(np.int32))
+    cv2.fillConvexPoly(out, hull, 1)
+    return out.astype(bool)
 
 
 def load_backgrounds(folder: str | Path, cameras: list[str]) -> dict[str, np.ndarray]:

@@ -86,3 +86,11 @@ class SimRig:
 
     def observe(self) -> list[tuple[SimCamera, Render]]:
         return [(cam, self.world.render(cam, self.light)) for cam in self.cameras]
+
+    def empty_table(self) -> list[tuple[SimCamera, np.ndarray]]:
+        """Each camera's RGB view of the table alone, in the rig's light: the empty-table
+        capture background masks subtract, as a real rig takes before objects are placed.
+        Rendered in a world of its own, so the episode's simulation is left untouched."""
+        with World(self.world.config, self.ycb_root) as empty:
+            empty.reset([], np.zeros((0, 7)), settle_steps=0)
+            return [(cam, empty.render(cam, self.light).rgb) for cam in self.cameras]

@@ -43,6 +43,9 @@ class LightSearch:
 
 SIM_LIGHT = LightSearch("sim", sigma=0.8, population=50, iterations=3)     # appendix 3.2
 REAL_LIGHT = LightSearch("real", sigma=7.5, population=15, iterations=50)  # appendix 7
+# Each model with its own search: a real rig's spotlight needs the real settings, not the
+# simulated light's sigma 0.8 over 3 iterations.
+LIGHT_SEARCHES = {"sim": SIM_LIGHT, "real": REAL_LIGHT}
 
 
 @dataclass

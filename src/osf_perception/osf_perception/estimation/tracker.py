@@ -15,6 +15,14 @@ lost when that leaves an object above ``lost_after`` (the world was reset, a per
 object, a warm start was wrong), unless the last initial search could do no better on its own
 scene; the initial search then runs again on the same observation. A restarted estimator can
 be warm-started from its last published poses (``warm_start``) and so skip the initial search.
+A detector's poses (``set_prior``) start the next estimate instead, as the appendix's real
+images start from PoseCNN's (section 7: 125 iterations x 15 at sigma 0.05, IoU), then the
+refinement.
+
+Masks without names (no view's labels name a configured object: background subtraction's
+``object_k``) are labelled by object before any search: by ``identify`` where the estimate
+starts from nothing (the first observation, a lost track), else at the poses it starts from
+(the last estimate, a prior).
 """
 
 from __future__ import annotations
@@ -28,9 +36,11 @@ import numpy as np
 
 from osf_common.atomic import atomic_write_json
 from osf_interfaces.arrays import CameraArrays, ViewArrays
+from osf_perception.estimation.identify import identify, label_blobs
 from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, estimate_light
 from osf_perception.estimation.pose import (
     INITIAL_START,
+    REAL_FROM_PRIOR,
     REFINE_MASKS,
     TRACKING_MASKS,
     ObservedViews,
@@ -53,6 +63,7 @@ class TrackerSettings:
     initial: PoseSearch = INITIAL_START     # INITIAL_MASKS: the appendix's 500 x 10
     refine: PoseSearch | None = REFINE_MASKS
     tracking: PoseSearch = TRACKING_MASKS
+    prior: PoseSearch = REAL_FROM_PRIOR     # from a detector's poses (set_prior)
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
     min_mask_pixels: int = 20
@@ -72,6 +83,9 @@ class TrackerState:
     warm: bool = False          # the poses came from warm_start, not from an observation
     centres: np.ndarray | None = None   # (N, 3) the last observation's mask centres (NaN unseen)
     floor: np.ndarray | None = None     # (N,) per-object losses of the last initial search
+    prior: np.ndarray | None = None     # (N, 7) a detector's poses, for the next update only
+    from_prior: int = 0         # updates started from a prior
+    identified: int = 0         # masks without names matched to the objects from nothing
 
 
 def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
@@ -86,6 +100,23 @@ def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.nd
             if name in names:
                 labels[i][v.mask == value] = names.index(name) + 1
     return labels
+
+
+def unnamed_blobs(views: list[ViewArrays], names: list[str]) -> np.ndarray | None:
+    """(V, H, W) the views' mask values as blobs when the masks name none of ``names`` (a view
+    without a mask has none); None when they name objects or no view has a mask."""
+    masked = [v for v in views if v.mask is not None]
+    if not masked or any(label in names for v in masked for label in v.labels):
+        return None
+    shape = (len(views), *views[0].rgb.shape[:2])
+    out = np.zeros(shape, np.uint8)
+    for i, v in enumerate(views):
+        if v.mask is not None:
+            if v.mask.shape != shape[1:]:
+                raise EstimationError(f"{v.camera_name}: mask is {v.mask.shape}, image "
+                                      f"{shape[1:]}")
+            out[i] = v.mask
+    return out
 
 
 def observation_from_views(views: list[ViewArrays], names: list[str], light: RenderLight,
@@ -123,6 +154,7 @@ class Tracker:
         self.names = [m.name for m in self.models]
         self.settings = settings or TrackerSettings()
         self.state = TrackerState()
+        self._blobs: np.ndarray | None = None   # this update's masks without names
 
     def _check_masks(self, obs: ObservedViews, search: PoseSearch) -> None:
         if search.loss == "mse" or obs.labels is None:
@@ -135,28 +167,48 @@ class Tracker:
         if empty:
             raise EstimationError(f"no mask pixels for {', '.join(empty)} in any view")
 
+    def _checked(self, poses, what: str) -> np.ndarray:
+        p = np.asarray(poses, dtype=np.float64)
+        if p.shape != (len(self.names), 7) or not np.all(np.isfinite(p)):
+            raise ValueError(f"{what} needs finite poses of shape ({len(self.names)}, 7), "
+                             f"got {p.shape}" + ("" if p.shape != (len(self.names), 7)
+                                                 else " with NaN or inf"))
+        if np.any(np.linalg.norm(p[:, 3:], axis=1) < 1e-6):
+            raise ValueError(f"{what} has a zero quaternion")
+        return p
+
     def warm_start(self, poses) -> None:
         """Track the next observation from ``poses`` (N, 7) instead of searching anew; if the
         track turns out lost there, the initial search runs after all."""
-        p = np.asarray(poses, dtype=np.float64)
-        if p.shape != (len(self.names), 7) or not np.all(np.isfinite(p)):
-            raise ValueError(f"warm start needs finite poses of shape ({len(self.names)}, 7), "
-                             f"got {p.shape}")
+        p = self._checked(poses, "warm start")
         self.state.poses, self.state.warm, self.state.centres = p, True, None
+
+    def set_prior(self, poses) -> None:
+        """Start the next update from a detector's ``poses`` (N, 7): the prior search (IoU
+        against the masks), then the refinement, in place of the initial search or of
+        tracking. Used once; a later prior replaces one not yet used."""
+        self.state.prior = self._checked(poses, "a pose prior")
 
     def update(self, views: list[ViewArrays]) -> PoseEstimate:
         """Estimate the poses from one observation (the initial search the first time, or when
         the track is lost); the light is the caller's to search when ``light_due``."""
         s, st = self.settings, self.state
         first = st.poses is None
-        search = s.initial if first else s.tracking
-        obs = observation_from_views(views, self.names, st.light, search.loss != "mse",
-                                     self.backgrounds)
+        prior, st.prior = st.prior, None
+        search = s.prior if prior is not None else s.initial if first else s.tracking
+        self._blobs = blobs = unnamed_blobs(views, self.names)
+        obs = observation_from_views(views, self.names, st.light,
+                                     search.loss != "mse" and blobs is None, self.backgrounds)
+        if blobs is not None:
+            obs = self._named(obs, prior if prior is not None else None if first else st.poses)
         self._check_masks(obs, search)
         masks = search.loss == "iou" and obs.labels is not None
         centres = mask_centres(obs, len(self.names))
         st.strays = []
-        if first:
+        if prior is not None:
+            result = self._search_anew(obs, prior)
+            st.from_prior += 1
+        elif first:
             result = self._search_anew(obs)
         else:
             start = self._tracking_start(obs, centres) if masks else st.poses
@@ -217,8 +269,13 @@ class Tracker:
 
     def estimate_goal(self, views: list[ViewArrays]) -> PoseEstimate:
         """Poses of a goal arrangement from its images: the initial search, state untouched."""
+        blobs = unnamed_blobs(views, self.names)
         obs = observation_from_views(views, self.names, self.state.light,
-                                     self.settings.initial.loss != "mse", self.backgrounds)
+                                     self.settings.initial.loss != "mse" and blobs is None,
+                                     self.backgrounds)
+        if blobs is not None:
+            obs = replace(obs, labels=identify(self.models, obs, blobs,
+                                               seed=self.settings.seed).labels)
         self._check_masks(obs, self.settings.initial)
         return self._initial(obs)
 
@@ -243,7 +300,18 @@ class Tracker:
             if self._matches(object_losses(self.models, found.poses[None], obs)[0]):
                 self.state.found_narrowly += 1
                 return found
+        if self._blobs is not None:  # labelled at poses now known wrong: match them anew
+            obs = self._named(obs, None)
         return self._search_anew(obs)
+
+    def _named(self, obs: ObservedViews, at: np.ndarray | None) -> ObservedViews:
+        """This update's masks without names labelled by object: at the poses ``at`` (N, 7),
+        or, when None, by matching the objects to them from nothing."""
+        if at is not None:
+            return replace(obs, labels=label_blobs(self.models, at, obs, self._blobs))
+        found = identify(self.models, obs, self._blobs, seed=self.settings.seed)
+        self.state.identified += 1
+        return replace(obs, labels=found.labels)
 
     def _matches(self, losses: np.ndarray) -> bool:
         """Whether per-object losses are those of a track, not of a lost one; a scene the
@@ -252,17 +320,22 @@ class Tracker:
         floor = self.state.floor.max() if self.state.floor is not None else 0.0
         return losses.max() <= max(self.settings.lost_after, floor)
 
-    def _initial(self, obs: ObservedViews) -> PoseEstimate:
+    def _initial(self, obs: ObservedViews, prior: np.ndarray | None = None) -> PoseEstimate:
+        """The initial search, or the prior search from a detector's ``prior``; then the
+        refinement."""
         s = self.settings
-        result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
+        result = estimate_poses(self.models, obs, s.initial if prior is None else s.prior,
+                                prior, seed=s.seed)
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
             result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
         return result
 
-    def _search_anew(self, obs: ObservedViews) -> PoseEstimate:
-        """The initial search on the tracked scene, its per-object losses kept as the floor
-        ``_matches`` allows (a goal's search, ``estimate_goal``, leaves them as they are)."""
-        result = self._initial(obs)
+    def _search_anew(self, obs: ObservedViews, prior: np.ndarray | None = None
+                     ) -> PoseEstimate:
+        """The initial (or prior) search on the tracked scene, its per-object losses kept as
+        the floor ``_matches`` allows (a goal's search, ``estimate_goal``, leaves them as they
+        are)."""
+        result = self._initial(obs, prior)
         if obs.labels is not None:
             self.state.floor = object_losses(self.models, result.poses[None], obs)[0]
         return result

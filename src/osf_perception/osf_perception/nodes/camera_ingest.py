@@ -4,8 +4,13 @@ Frames come from ROS image topics (any camera driver, or the pybullet bridge) or
 (V4L2 devices, video files, image folders). Each view is resized to the estimation resolution with
 its intrinsics scaled to match, gets its mask (from a mask topic, or by background subtraction
 against an empty-table capture) and its table-from-camera pose from the calibration, and views
-are bundled by stamp. A camera missing past the timeout is reported; the observation goes out
-without it only if the minimum of views is met.
+are bundled by stamp. Empty-table captures come from ``background_dir`` or, left empty, from
+``/cameras/<cam>/background`` (latched; the pybullet bridge publishes them); the pusher, where
+``/pusher/state`` puts it, is kept out of background masks, so it never becomes an object.
+With ``mask_frames: first`` masks go out only until the estimator's first /osf/scene (the
+appendix's masks in the first frame; it then tracks by appearance).
+A camera missing past the timeout is reported; the observation goes out without it only if
+the minimum of views is met.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
@@ -22,7 +28,7 @@ from osf_common.nodes.parameters import declare_settings
 from osf_common.nodes.runner import run_node
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
-from osf_interfaces.msg import CameraCalibration, MaskLabels, Observation
+from osf_interfaces.msg import CameraCalibration, MaskLabels, Observation, SceneState
 from osf_perception.ingest import (
     Frame,
     FrameSource,
@@ -30,11 +36,13 @@ from osf_perception.ingest import (
     ViewBundler,
     background_mask,
     load_backgrounds,
+    pusher_silhouette,
     resize_view,
 )
 
 SOURCES = ("topics", "opencv")
 MASKS = ("topic", "background", "none")
+MASK_FRAMES = ("all", "first")
 
 
 @dataclass(frozen=True)
@@ -45,7 +53,10 @@ class IngestSettings:
     opencv_sources: tuple[str, ...] = ("",)
     opencv_rate: float = 5.0
     mask_source: str = "topic"
-    background_dir: str = ""
+    mask_frames: str = "all"
+    background_dir: str = ""        # empty: /cameras/<cam>/background
+    pusher_radius: float = 0.015    # the pusher kept out of background masks (with a margin)
+    pusher_length: float = 0.12
     width: int = 128                # the appendix's estimation resolution
     height: int = 128
     stamp_tolerance: float = 0.05
@@ -59,11 +70,14 @@ class IngestSettings:
             raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
         if self.mask_source not in MASKS:
             raise ValueError(f"mask_source must be one of {MASKS}, got {self.mask_source!r}")
+        if self.mask_frames not in MASK_FRAMES:
+            raise ValueError(f"mask_frames must be one of {MASK_FRAMES}, got "
+                             f"{self.mask_frames!r}")
         if self.source == "opencv" and len(self.opencv_sources) != len(self.cameras):
             raise ValueError("opencv_sources needs one entry (device, video or folder) per camera")
-        if self.mask_source == "background" and not self.background_dir:
-            raise ValueError("mask_source background needs background_dir with <camera>.png "
-                             "captures of the empty table")
+        if not (self.pusher_radius >= 0 and self.pusher_length >= 0):
+            raise ValueError("pusher_radius and pusher_length must be >= 0 (0: the pusher is "
+                             "not kept out of background masks)")
         if self.width < 8 or self.height < 8:
             raise ValueError(
                 f"estimation size must be at least 8x8, got {self.width}x{self.height}")
@@ -77,7 +91,13 @@ PARAMETERS = {
                       "folder per camera",
     "opencv_rate": "opencv: capture rate, Hz",
     "mask_source": "topic (/cameras/<cam>/mask and mask_labels), background or none",
-    "background_dir": "background masks: folder of <camera>.png empty-table captures",
+    "mask_frames": "all, or first: masks only until the first /osf/scene is out (the "
+                   "appendix's masks in the first frame, then tracking by appearance alone)",
+    "background_dir": "background masks: folder of <camera>.png empty-table captures; empty "
+                      "= the latched /cameras/<cam>/background images",
+    "pusher_radius": "background masks: radius of the cylinder about /pusher/state kept out of "
+                     "them (the pusher and a margin), m; 0 = none",
+    "pusher_length": "background masks: height of that cylinder above the pusher's tip, m",
     "width": "estimation image width, px",
     "height": "estimation image height, px",
     "stamp_tolerance": "views within this many seconds of each other are one observation",
@@ -98,30 +118,47 @@ class CameraIngest(Node):
                                  latched)
         self.bundler = ViewBundler(list(s.cameras), s.stamp_tolerance, s.timeout,
                                    s.min_views or len(s.cameras))
-        self.backgrounds = {}
-        if s.mask_source == "background":
-            self.backgrounds = load_backgrounds(s.background_dir, list(s.cameras))
         self.images: dict[str, dict[tuple[int, int], tuple]] = {c: {} for c in s.cameras}
-        self.masks: dict[str, dict[tuple[int, int], Image]] = {c: {} for c in s.cameras}
-        self.mask_labels: dict[str, dict[tuple[int, int], list[str]]] = {c: {} for c in s.cameras}
         self.pub = self.create_publisher(Observation, "/osf/observation", 5)
         self.step = 0
+        self._subscribe_masks(latched)
         if s.source == "topics":
             for cam in s.cameras:
                 self.create_subscription(Image, f"/cameras/{cam}/image_raw",
                                          self._image_callback(cam), 5)
-                if s.mask_source == "topic":
-                    self.create_subscription(Image, f"/cameras/{cam}/mask",
-                                             self._mask_callback(cam), 5)
-                    self.create_subscription(MaskLabels, f"/cameras/{cam}/mask_labels",
-                                             self._labels_callback(cam), 5)
         else:
             self.sources = {cam: FrameSource(spec) for cam, spec in
                             zip(s.cameras, s.opencv_sources, strict=True)}
             self.create_timer(1.0 / s.opencv_rate, self._capture)
         self.create_timer(0.02, self._publish_ready)
         self.get_logger().info(f"ingesting {', '.join(s.cameras)} from {s.source} at "
-                               f"{s.width}x{s.height}, masks: {s.mask_source}")
+                               f"{s.width}x{s.height}, masks: {s.mask_source}"
+                               f"{' (first frame only)' if s.mask_frames == 'first' else ''}")
+
+    def _subscribe_masks(self, latched: QoSProfile) -> None:
+        """What the masks need: the mask topics, or the empty-table captures and the pusher."""
+        s = self.settings
+        self.masks: dict[str, dict[tuple[int, int], Image]] = {c: {} for c in s.cameras}
+        self.mask_labels: dict[str, dict[tuple[int, int], list[str]]] = {c: {} for c in s.cameras}
+        self.backgrounds: dict[str, np.ndarray] = {}
+        self.pusher: dict[tuple[int, int], np.ndarray] = {}
+        self._estimated = False     # mask_frames first: a scene came, masks are no more sent
+        if s.mask_frames == "first":
+            self.create_subscription(SceneState, "/osf/scene", self._on_scene, 2)
+        if s.mask_source == "topic" and s.source == "topics":
+            for cam in s.cameras:
+                self.create_subscription(Image, f"/cameras/{cam}/mask",
+                                         self._mask_callback(cam), 5)
+                self.create_subscription(MaskLabels, f"/cameras/{cam}/mask_labels",
+                                         self._labels_callback(cam), 5)
+        elif s.mask_source == "background":
+            if s.background_dir:
+                self.backgrounds = load_backgrounds(s.background_dir, list(s.cameras))
+            else:
+                for cam in s.cameras:
+                    self.create_subscription(Image, f"/cameras/{cam}/background",
+                                             self._background_callback(cam), latched)
+            self.create_subscription(PointStamped, "/pusher/state", self._on_pusher, 10)
 
     # --- calibration -----------------------------------------------------------------------
     def _set_calibration(self, cameras: list[conv.CameraArrays], where: str) -> None:
@@ -139,6 +176,11 @@ class CameraIngest(Node):
         except (conv.ConversionError, CalibrationFileError) as err:
             self.get_logger().error(f"ignoring calibration: {err}")
 
+    def _on_scene(self, msg: SceneState) -> None:
+        if not self._estimated:
+            self.get_logger().info("the first scene is out: no more masks (mask_frames first)")
+        self._estimated = True
+
     # --- frames ----------------------------------------------------------------------------
     def _image_callback(self, cam: str):
         def callback(msg: Image) -> None:
@@ -151,6 +193,36 @@ class CameraIngest(Node):
             self._keep(self.images[cam], key, (rgb, msg.header))
             self._offer(cam, key)
         return callback
+
+    def _background_callback(self, cam: str):
+        def callback(msg: Image) -> None:
+            try:
+                self.backgrounds[cam] = conv.image_to_numpy(msg, "rgb8")
+            except conv.ConversionError as err:
+                self.get_logger().error(f"{cam}: empty-table capture refused: {err}")
+                return
+            self.get_logger().info(f"{cam}: empty-table capture received "
+                                   f"({msg.width}x{msg.height})")
+        return callback
+
+    def _on_pusher(self, msg: PointStamped) -> None:
+        try:
+            tip = conv.pusher_state_to_array(msg)
+        except conv.ConversionError as err:
+            self.get_logger().warning(f"pusher state refused: {err}", throttle_duration_sec=5.0)
+            return
+        self._keep(self.pusher, (msg.header.stamp.sec, msg.header.stamp.nanosec), tip, 50)
+
+    def _pusher_at(self, key) -> np.ndarray | None:
+        """The pusher at a frame's stamp: the state of that stamp (lock-step publishes them
+        together), else the nearest in time (a continuous rig's)."""
+        if key in self.pusher:
+            return self.pusher[key]
+        if not self.pusher:
+            return None
+        t = key[0] + key[1] * 1e-9
+        nearest = min(self.pusher, key=lambda k: abs(k[0] + k[1] * 1e-9 - t))
+        return self.pusher[nearest]
 
     def _mask_callback(self, cam: str):
         def callback(msg: Image) -> None:
@@ -230,14 +302,23 @@ class CameraIngest(Node):
     def _view(self, cam: str, rgb: np.ndarray, key, header: Header):
         s, calib = self.settings, self.calibration[cam]
         mask, labels = None, []
-        if s.mask_source == "topic":
+        if s.mask_frames == "first" and self._estimated:
+            pass  # the estimator tracks by appearance alone
+        elif s.mask_source == "topic":
             if key not in self.masks[cam] or key not in self.mask_labels[cam]:
                 raise IngestError("no mask with the frame's stamp (is the mask topic "
                                   "published?)")
             labels = self.mask_labels[cam][key]
             mask = conv.mask_to_numpy(self.masks[cam][key], labels)
         elif s.mask_source == "background":
-            mask = background_mask(rgb, self.backgrounds[cam])
+            if cam not in self.backgrounds:
+                raise IngestError(f"no empty-table capture for {cam} yet (background_dir or "
+                                  f"/cameras/{cam}/background)")
+            exclude, tip = None, self._pusher_at(key)
+            if tip is not None and np.all(np.isfinite(tip)) and s.pusher_radius > 0:
+                h, w = rgb.shape[:2]
+                exclude = pusher_silhouette(calib, w, h, tip, s.pusher_radius, s.pusher_length)
+            mask = background_mask(rgb, self.backgrounds[cam], exclude=exclude)
             labels = [f"object_{i}" for i in range(1, int(mask.max()) + 1)]
         small, small_mask, intr = resize_view(rgb, mask, calib.intrinsics, s.width, s.height)
         view = conv.ViewArrays(cam, small, small_mask, labels, intr, calib.table_from_camera)

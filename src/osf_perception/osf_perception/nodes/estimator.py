@@ -6,18 +6,22 @@ from its occupancy and a confidence from the loss. A debug overlay of the estima
 first view goes out on request (``/osf/debug/render_overlay``) and, if ``overlay_period`` is
 set, streamed while someone listens: rendered after every scene it took three times the CPU of
 the tracking (76 % of the estimator's, profiled in ``make demo``). Serves light re-estimation
-and goal-from-image. Bad input is logged and the last good estimate kept.
+and goal-from-image. A ``SceneState`` on ``/osf/prior`` (a detector's poses of every configured
+object) starts the next estimate from it: the appendix's real-image search (125 x 15 at sigma
+0.05, ``prior.*``) and the refinement, in place of the initial search or of tracking. Bad input
+is logged and the last good estimate kept.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
@@ -28,9 +32,10 @@ from osf_common.task import TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import EstimateLight, SetGoalFromImage
-from osf_perception.estimation.light import SIM_LIGHT
+from osf_perception.estimation.light import LIGHT_SEARCHES
 from osf_perception.estimation.pose import (
     INITIAL_START,
+    REAL_FROM_PRIOR,
     REFINE_MASKS,
     TRACKING_MASKS,
     PoseSearch,
@@ -53,6 +58,7 @@ class EstimatorSettings:
     model_dir: str = ""         # empty: the cache's kiloosf folder
     preset: str = "quick"
     background_dir: str = ""
+    background_topic: bool = False
     cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
     seed: int = 0
     lost_after: float = 0.3
@@ -68,7 +74,9 @@ PARAMETERS = {
     "preset": "which trained models to load: quick or full",
     "background_dir": "folder of <camera>.png empty-table captures the appearance loss renders "
                       "over; empty = none",
-    "cameras": "cameras with an empty-table capture in background_dir",
+    "background_topic": "take the empty-table captures from the latched "
+                        "/cameras/<cam>/background (the pybullet bridge's) instead",
+    "cameras": "cameras with an empty-table capture in background_dir or on its topic",
     "seed": "CMA-ES seed",
     "lost_after": "(1 - IoU) per object: above half of it after tracking an object is searched "
                   "again narrowly; the track is lost (initial search) when that leaves an "
@@ -94,9 +102,9 @@ SEARCH_PARAMETERS = {
                  "its estimate and search again from a winner; 0 = off",
 }
 LIGHT_PARAMETERS = {
-    "sigma": "light search: sigma",
-    "population": "light: population",
-    "iterations": "light: iterations",
+    "sigma": "light search: CMA-ES sigma (default by light.model: sim 0.8, real 7.5)",
+    "population": "light search: population (default by light.model: sim 50, real 15)",
+    "iterations": "light search: iterations (default by light.model: sim 3, real 50)",
 }
 
 
@@ -129,6 +137,12 @@ class Estimator(Node):
         self.light_pub = self.create_publisher(LightEstimate, "/osf/light", 5)
         self.overlay_pub = self.create_publisher(Image, "/osf/debug/overlay", 2)
         self.create_subscription(Observation, "/osf/observation", self._on_observation, 2)
+        self.create_subscription(SceneState, "/osf/prior", self._on_prior, 2)
+        if s.background_topic:
+            latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+            for cam in s.cameras:
+                self.create_subscription(Image, f"/cameras/{cam}/background",
+                                         self._background_callback(cam), latched)
         self.create_service(EstimateLight, "/osf/estimate_light", self._on_estimate_light)
         self.create_service(SetGoalFromImage, "/osf/set_goal_from_image", self._on_goal)
         self.create_service(Trigger, "/osf/debug/render_overlay", self._on_render_overlay)
@@ -148,18 +162,25 @@ class Estimator(Node):
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
             return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
 
-        light_model = declare(self, "light.model", "sim", "sim, real or none (keep the default "
-                              "light)")
+        light_model = declare(self, "light.model", "sim", "sim (a distant light, appendix 3.2), "
+                              "real (a 7-D spotlight, appendix 7) or none (keep the default "
+                              "light); the light.* search defaults follow it")
         light = None
         if light_model != "none":
-            light = declare_settings(self, replace(SIM_LIGHT, model=light_model),
-                                     LIGHT_PARAMETERS, prefix="light.")
+            if light_model not in LIGHT_SEARCHES:
+                raise ValueError(f"light.model must be one of {sorted(LIGHT_SEARCHES)} or "
+                                 f"none, got {light_model!r}")
+            light = declare_settings(self, LIGHT_SEARCHES[light_model], LIGHT_PARAMETERS,
+                                     prefix="light.")
+            self.get_logger().info(f"light: the {light.model} model, {light.iterations} x "
+                                   f"{light.population} at sigma {light.sigma}")
         refine = declare(self, "refine.enabled", True, "after the initial search, a narrow "
                          "per-object one (ours; false = the appendix's search only)")
         return s, TrackerSettings(
             initial=search("initial", INITIAL_START),
             refine=search("refine", REFINE_MASKS) if refine else None,
-            tracking=search("tracking", TRACKING_MASKS), light=light, seed=s.seed,
+            tracking=search("tracking", TRACKING_MASKS), prior=search("prior", REAL_FROM_PRIOR),
+            light=light, seed=s.seed,
             lost_after=s.lost_after or None)
 
     # --- callbacks -------------------------------------------------------------------------
@@ -174,6 +195,33 @@ class Estimator(Node):
             raise EstimationError("the observation holds no usable views")
         return views
 
+    def _background_callback(self, cam: str):
+        def callback(msg: Image) -> None:
+            try:
+                self.tracker.backgrounds[cam] = conv.image_to_numpy(msg, "rgb8")
+            except conv.ConversionError as err:
+                self.get_logger().error(f"{cam}: empty-table capture refused: {err}")
+                return
+            self.get_logger().info(f"{cam}: empty-table capture received")
+        return callback
+
+    def _on_prior(self, msg: SceneState) -> None:
+        try:
+            if msg.header.frame_id not in ("", conv.TABLE_FRAME):
+                raise ValueError(f"its poses are in frame {msg.header.frame_id!r}, not "
+                                 f"{conv.TABLE_FRAME!r}")
+            prior = conv.scene_to_arrays(msg)
+            missing = [n for n in self.tracker.names if n not in prior.names]
+            if missing:
+                raise ValueError(f"it has no pose for {', '.join(missing)} (it names "
+                                 f"{', '.join(prior.names) or 'no object'})")
+            order = [prior.names.index(n) for n in self.tracker.names]
+            self.tracker.set_prior(prior.poses[order])
+        except (conv.ConversionError, ValueError) as err:
+            self.get_logger().error(f"ignoring the pose prior: {err}")
+            return
+        self.get_logger().info("pose prior received: the next estimate starts from it")
+
     def _on_observation(self, msg: Observation) -> None:
         if self._last_scene is not None and msg.header.stamp == self._last_scene.header.stamp:
             # A state the world sent again (lock-step's recovery of a lost message) is not
@@ -182,7 +230,7 @@ class Estimator(Node):
             self.scene_pub.publish(self._last_scene)
             return
         st = self.tracker.state
-        searched, narrow, warm = st.reinitialised, st.found_narrowly, st.warm
+        before = (st.reinitialised, st.found_narrowly, st.warm, st.from_prior)
         try:
             views = self._views(msg)
             result = self.tracker.update(views)
@@ -190,15 +238,7 @@ class Estimator(Node):
             self.get_logger().error(f"observation {msg.step}: {err}")
             return
         self.latest_views, self._latest_header = views, msg.header
-        if st.found_narrowly > narrow:
-            self.get_logger().info(f"observation {msg.step}: tracking left "
-                                   f"{', '.join(st.strays)} off the masks"
-                                   f"{' (warm start)' if warm else ''}; the narrow search "
-                                   "found them again")
-        elif st.reinitialised > searched:
-            self.get_logger().warning(f"observation {msg.step}: the track was lost"
-                                      f"{' (warm start)' if warm else ''}; searched again "
-                                      "from the start")
+        self._log_update(msg.step, before, result)
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
@@ -214,6 +254,24 @@ class Estimator(Node):
                                         throttle_duration_sec=10.0)
         self._update_light(views, msg)
         self._stream_overlay(views[0], msg.header)
+
+    def _log_update(self, step: int, before: tuple, result) -> None:
+        """What the update had to do beyond tracking: a prior, a narrow search, a lost track."""
+        st, (searched, narrow, warm, priors) = self.tracker.state, before
+        if st.from_prior > priors:
+            prior = self.tracker.settings.prior
+            self.get_logger().info(f"observation {step}: estimated from the pose prior "
+                                   f"({prior.iterations} x {prior.population}) in "
+                                   f"{result.seconds:.2f} s")
+        elif st.found_narrowly > narrow:
+            self.get_logger().info(f"observation {step}: tracking left "
+                                   f"{', '.join(st.strays)} off the masks"
+                                   f"{' (warm start)' if warm else ''}; the narrow search "
+                                   "found them again")
+        elif st.reinitialised > searched:
+            self.get_logger().warning(f"observation {step}: the track was lost"
+                                      f"{' (warm start)' if warm else ''}; searched again "
+                                      "from the start")
 
     def _stream_overlay(self, view, header) -> None:
         period = self.settings.overlay_period

@@ -7,7 +7,9 @@ a lost observation comes again, and the planner, seeing the world still at the s
 commanded from, knows its command was lost.
 Continuous mode: commands are followed in real time; a command older than command_timeout stops
 the pusher, and cameras publish at publish_rate. Bad commands are refused or clamped with a
-warning; the node keeps serving.
+warning; the node keeps serving. Each camera's empty-table capture (the table alone in the same
+light, as a real rig takes one before objects are placed) is latched on
+/cameras/<cam>/background, for background masks.
 
 pusher: vx300s puts the simulated ViperX 300 in place of the floating cylinder (continuous mode
 only): the bridge then plays the robot's ros2_control, taking /<robot>/arm_controller/
@@ -24,6 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory
@@ -140,6 +143,9 @@ class PyBulletBridge(Node):
                      self.create_publisher(Image, f"/cameras/{c.name}/mask", 5),
                      self.create_publisher(MaskLabels, f"/cameras/{c.name}/mask_labels", 5))
             for c in cams}
+        latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        self._background_pubs = {c.name: self.create_publisher(
+            Image, f"/cameras/{c.name}/background", latched) for c in cams}
         self._truth_pub = self.create_publisher(SceneState, "/sim/ground_truth", 10)
         self._pusher_pub = self._joints_pub = None
         if arm is None:
@@ -164,6 +170,7 @@ class PyBulletBridge(Node):
         elif s.republish_period > 0:
             self.create_timer(min(0.25, s.republish_period / 4), self._republish_if_idle)
 
+        self._publish_backgrounds()
         self.rig.reset(s.seed, list(s.objects))
         self.get_logger().info(
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
@@ -242,6 +249,12 @@ class PyBulletBridge(Node):
     def _republish_if_idle(self) -> None:
         if time.monotonic() - self._published >= self.settings.republish_period:
             self._publish_observation(self._stamp)
+
+    def _publish_backgrounds(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        for cam, rgb in self.rig.empty_table():
+            self._background_pubs[cam.name].publish(conv.numpy_to_image(
+                rgb, "rgb8", Header(stamp=stamp, frame_id=cam.name)))
 
     def _publish_observation(self, stamp=None):
         """Everything the world shows now, stamped ``stamp`` (default: now)."""
