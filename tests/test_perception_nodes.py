@@ -295,6 +295,7 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
             assert all(p.proc.poll() is None for p in (b, i, e))
         finally:
             node.destroy_node()
+        e.stop()
         log = e.output()
     assert observation.mask is None          # after the first, no masks
     assert "empty-table capture received" in log, log

@@ -182,7 +182,9 @@ def test_median_scaled_weights_follow_the_best_samples_whatever_the_worst_do():
     assert float(by_range[0]) < 0.01       # the middling ones carry the mean
     assert float(by_median[0]) > 0.9       # the good one does
     for w in (by_range, by_median):
-        assert float(w.sum()) == pytest.approx(1.0) and float(w[-99:].sum()) < 0.01
+        # float32 over 800 weights: the sum's rounding depends on the CPU's vector width
+        # (0.9999983 on an AMD EPYC), so 1e-5, not pytest's default 1e-6.
+        assert float(w.sum()) == pytest.approx(1.0, abs=1e-5) and float(w[-99:].sum()) < 0.01
     with pytest.raises(ValueError, match="cost_scale"):
         MPPIConfig(cost_scale="mean")
     with pytest.raises(ValueError, match="iterations >= 1"):
