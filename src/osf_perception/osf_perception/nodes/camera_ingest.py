@@ -39,6 +39,7 @@ from osf_perception.ingest import (
     pusher_silhouette,
     resize_view,
 )
+from osf_perception.nodes.backgrounds import subscribe_backgrounds
 
 SOURCES = ("topics", "opencv")
 MASKS = ("topic", "background", "none")
@@ -121,7 +122,7 @@ class CameraIngest(Node):
         self.images: dict[str, dict[tuple[int, int], tuple]] = {c: {} for c in s.cameras}
         self.pub = self.create_publisher(Observation, "/osf/observation", 5)
         self.step = 0
-        self._subscribe_masks(latched)
+        self._subscribe_masks()
         if s.source == "topics":
             for cam in s.cameras:
                 self.create_subscription(Image, f"/cameras/{cam}/image_raw",
@@ -135,7 +136,7 @@ class CameraIngest(Node):
                                f"{s.width}x{s.height}, masks: {s.mask_source}"
                                f"{' (first frame only)' if s.mask_frames == 'first' else ''}")
 
-    def _subscribe_masks(self, latched: QoSProfile) -> None:
+    def _subscribe_masks(self) -> None:
         """What the masks need: the mask topics, or the empty-table captures and the pusher."""
         s = self.settings
         self.masks: dict[str, dict[tuple[int, int], Image]] = {c: {} for c in s.cameras}
@@ -155,9 +156,7 @@ class CameraIngest(Node):
             if s.background_dir:
                 self.backgrounds = load_backgrounds(s.background_dir, list(s.cameras))
             else:
-                for cam in s.cameras:
-                    self.create_subscription(Image, f"/cameras/{cam}/background",
-                                             self._background_callback(cam), latched)
+                subscribe_backgrounds(self, s.cameras, self.backgrounds)
             self.create_subscription(PointStamped, "/pusher/state", self._on_pusher, 10)
 
     # --- calibration -----------------------------------------------------------------------
@@ -192,17 +191,6 @@ class CameraIngest(Node):
             key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
             self._keep(self.images[cam], key, (rgb, msg.header))
             self._offer(cam, key)
-        return callback
-
-    def _background_callback(self, cam: str):
-        def callback(msg: Image) -> None:
-            try:
-                self.backgrounds[cam] = conv.image_to_numpy(msg, "rgb8")
-            except conv.ConversionError as err:
-                self.get_logger().error(f"{cam}: empty-table capture refused: {err}")
-                return
-            self.get_logger().info(f"{cam}: empty-table capture received "
-                                   f"({msg.width}x{msg.height})")
         return callback
 
     def _on_pusher(self, msg: PointStamped) -> None:

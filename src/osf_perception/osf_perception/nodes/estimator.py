@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
@@ -50,6 +49,7 @@ from osf_perception.estimation.tracker import (
 from osf_perception.ingest import IngestError, load_backgrounds
 from osf_perception.kiloosf.model import MODEL_FOLDER, KiloOSF, ModelFileError, model_file
 from osf_perception.kiloosf.renderer import render_views
+from osf_perception.nodes.backgrounds import subscribe_backgrounds
 
 
 @dataclass(frozen=True)
@@ -139,10 +139,7 @@ class Estimator(Node):
         self.create_subscription(Observation, "/osf/observation", self._on_observation, 2)
         self.create_subscription(SceneState, "/osf/prior", self._on_prior, 2)
         if s.background_topic:
-            latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-            for cam in s.cameras:
-                self.create_subscription(Image, f"/cameras/{cam}/background",
-                                         self._background_callback(cam), latched)
+            subscribe_backgrounds(self, s.cameras, self.tracker.backgrounds)
         self.create_service(EstimateLight, "/osf/estimate_light", self._on_estimate_light)
         self.create_service(SetGoalFromImage, "/osf/set_goal_from_image", self._on_goal)
         self.create_service(Trigger, "/osf/debug/render_overlay", self._on_render_overlay)
@@ -194,16 +191,6 @@ class Estimator(Node):
         if not views:
             raise EstimationError("the observation holds no usable views")
         return views
-
-    def _background_callback(self, cam: str):
-        def callback(msg: Image) -> None:
-            try:
-                self.tracker.backgrounds[cam] = conv.image_to_numpy(msg, "rgb8")
-            except conv.ConversionError as err:
-                self.get_logger().error(f"{cam}: empty-table capture refused: {err}")
-                return
-            self.get_logger().info(f"{cam}: empty-table capture received")
-        return callback
 
     def _on_prior(self, msg: SceneState) -> None:
         try:
