@@ -23,7 +23,9 @@ def ros_context():
 @pytest.fixture(scope="session")
 def quick_models(tmp_path_factory):
     """``get(name) -> (model, report)``: quick-preset KiloOSF models trained here, once per
-    session and object, in a throw-away cache (``get.cache``)."""
+    session and object, in a throw-away cache (``get.cache``). For the tests of training: the
+    bits of a trained model differ from one CPU to the next (the float kernels do), so a test of
+    what the estimator does with a model takes the shipped ones (``shipped_models``)."""
     from osf_perception.kiloosf.training import PRESETS, train_object
 
     cache = tmp_path_factory.mktemp("kiloosf-cache")
@@ -46,3 +48,47 @@ def quick_dynamics(tmp_path_factory):
     cache = tmp_path_factory.mktemp("dynamics-cache")
     model, report = train_dynamics(PRESETS["quick"], cache, seed=0, progress=False)
     return model, report, cache
+
+
+def install_shipped_into(cache: Path, kind: str) -> list[Path]:
+    """The project's shipped models of ``kind`` (src/osf_bringup/weights, as installed) copied
+    into ``cache`` the way a first ``make demo`` does; fails naming why one was not usable."""
+    from osf_bringup.weights import default_weights_dir, install_shipped, read_manifest
+
+    log = []
+    paths = install_shipped(cache, wanted=lambda m: m.kind == kind, log=log.append)
+    shipped = [m for m in read_manifest(default_weights_dir()) if m.kind == kind]
+    assert shipped and len(paths) == len(shipped), (
+        f"the shipped {kind} models must load with this code; retrain and re-ship them "
+        f"(tools/ship_weights.py): {log}")
+    return paths
+
+
+@pytest.fixture(scope="session")
+def shipped_models(tmp_path_factory):
+    """``get(name) -> model``: the shipped quick-preset KiloOSF models, installed into a
+    throw-away cache (``get.cache``, ``get.preset``). The same bits on every machine, so that
+    what the estimator does with them is the same figure wherever the suite runs."""
+    from osf_perception.kiloosf.model import KiloOSF, model_path
+
+    cache = tmp_path_factory.mktemp("shipped-kiloosf-cache")
+    install_shipped_into(cache, "kiloosf")
+    loaded = {}
+
+    def get(name):
+        if name not in loaded:
+            loaded[name] = KiloOSF.load(model_path(cache, name, get.preset), name)
+        return loaded[name]
+
+    get.cache, get.preset = cache, "quick"
+    return get
+
+
+@pytest.fixture(scope="session")
+def shipped_dynamics(tmp_path_factory):
+    """(model, path): the shipped PropNet dynamics (``train_dynamics --preset full``), the
+    model a first ``make demo`` plans with; fixed bits, like ``shipped_models``."""
+    from osf_planner.propnet.model import PropNetDynamics
+
+    (path,) = install_shipped_into(tmp_path_factory.mktemp("shipped-dynamics-cache"), "dynamics")
+    return PropNetDynamics.load(path), path

@@ -1,4 +1,5 @@
-"""Light and pose estimation by CMA-ES over quick KiloOSF models, on scenes simulated here."""
+"""Light and pose estimation by CMA-ES over the shipped quick KiloOSF models, on scenes
+simulated here."""
 
 from pathlib import Path
 
@@ -33,8 +34,8 @@ SIM_LIGHT_DIR = (0.35, -0.45, 0.82)
 
 
 @pytest.fixture(scope="module")
-def models(quick_models):
-    return [quick_models(n)[0] for n in NAMES]
+def models(shipped_models):
+    return [shipped_models(n) for n in NAMES]
 
 
 @pytest.fixture(scope="module")

@@ -21,8 +21,8 @@ SETTINGS = TrackerSettings(light=None)
 
 
 @pytest.fixture(scope="module")
-def models(quick_models):
-    return [quick_models(n)[0] for n in NAMES]
+def models(shipped_models):
+    return [shipped_models(n) for n in NAMES]
 
 
 @pytest.fixture(scope="module")

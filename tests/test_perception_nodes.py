@@ -1,5 +1,5 @@
 """The perception chain over ROS: pybullet_bridge -> camera_ingest -> estimator, as installed
-executables, with quick KiloOSF models trained by this test session."""
+executables, with the shipped quick KiloOSF models."""
 
 from dataclasses import replace
 
@@ -53,11 +53,10 @@ def position_errors(scene: SceneState, truth: SceneState) -> dict[str, float]:
 
 
 @pytest.fixture
-def estimator_command(quick_models):
-    for name in NAMES:
-        quick_models(name)
+def estimator_command(shipped_models):
     return [executable("osf_perception", "estimator"), "--ros-args",
-            "-p", f"model_dir:={quick_models.cache / 'kiloosf'}", "-p", "preset:=quick",
+            "-p", f"model_dir:={shipped_models.cache / 'kiloosf'}",
+            "-p", f"preset:={shipped_models.preset}",
             "-p", "light.population:=12", "-p", "light.iterations:=2",
             # A continuous bridge renders beside it, as in sim_arm_perception.yaml: with two
             # torch threads and a busy job beside the test, the light search (24 renders)
@@ -65,7 +64,7 @@ def estimator_command(quick_models):
             "-p", "torch_threads:=1"]
 
 
-def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, quick_models,
+def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shipped_models,
                                                                 estimator_command):
     context, domain_id = ros_context
     node = rclpy.create_node("chain_test", context=context)
@@ -95,7 +94,7 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, qui
             # (which alone come within ~1.2 cm): on the simulator's truth, not its own loss.
             views = [conv.view_to_arrays(v) for v in latest.msgs["/osf/observation"].views]
             start = triangulate_masks(observation_from_views(views, NAMES, RenderLight(), True),
-                                      len(NAMES), [quick_models(n)[0] for n in NAMES])
+                                      len(NAMES), [shipped_models(n) for n in NAMES])
             before = np.linalg.norm(start[:, :3] - conv.scene_to_arrays(truth).poses[:, :3],
                                     axis=1)
             assert np.mean(list(errors.values())) <= 0.7 * before.mean(), (errors, before)

@@ -256,13 +256,14 @@ def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(quick_dynamic
 TRUTH_SEEDS = (4, 6, 9)
 
 
-def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(quick_dynamics):
-    """The whole planner (quick dynamics inside MPPI, replanning every action) judged on the
-    simulator, not on its own model: final over initial mean error below 0.6 on average over
-    the seeds and below 0.5 in most of them (measured: 0.19, 0.24 and 0.91, the last seed's
-    objects barely moved by the quick model in 30 actions). A planner that commands zero keeps
-    1.0 in every seed."""
-    model, _, _ = quick_dynamics
+def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dynamics):
+    """The whole planner (the shipped dynamics inside MPPI, replanning every action) judged on
+    the simulator, not on its own model: final over initial mean error below 0.6 on average over
+    the seeds and below 0.5 in most of them (measured on an AMD EPYC: 0.14, 0.40 and 0.15). A
+    planner that commands zero keeps 1.0 in every seed. The shipped model, not this session's
+    quick one: the bits of a trained model differ across CPUs, and the quick model's figures with
+    them (0.19 / 0.24 / 0.91 on one machine, 0.69 / 0.38 / 1.13 on another)."""
+    model, _ = shipped_dynamics
     ratios = []
     with World() as world:
         for seed in TRUTH_SEEDS:
@@ -270,4 +271,5 @@ def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(quick_dyna
             planner = PushPlanner(model, MPPIConfig(horizon=20, samples=400), seed=0)
             result = run_trial(world, planner, goal, actions=30)
             ratios.append(result.final_error / result.initial_error)
+    print("final over initial error, per seed:", dict(zip(TRUTH_SEEDS, ratios, strict=True)))
     assert np.mean(ratios) < 0.6 and np.median(ratios) < 0.5, ratios

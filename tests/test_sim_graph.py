@@ -1,6 +1,7 @@
 """The whole perception graph as a user runs it: ``graphs/sim_perception.yaml`` through the graph
 runner (bridge in lock-step with its cameras at 640x480 -> camera_ingest -> estimator ->
-planner), quick models trained by this session, judged on the simulator's ground truth.
+planner), on the shipped models (the same bits on every machine), judged on the simulator's
+ground truth.
 
 The test sits between the ingest and the estimator and drops one observation on purpose: the
 episode must not stall on it. In the second episode it kills the estimator: the planner waits
@@ -24,7 +25,6 @@ from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import Observation, SceneState
 from osf_interfaces.srv import ResetEpisode
-from osf_planner.propnet.model import model_path
 
 from ros_harness import REPO, action_result, call_service, send_goal, spin_until
 
@@ -39,19 +39,19 @@ def stamp_of(msg) -> float:
     return conv.time_to_seconds(msg.header.stamp)
 
 
-def graph_file(tmp_path, quick_models, dynamics_cache):
-    """The shipped graph with the ingest's observations routed through the test, and this
-    session's quick models."""
+def graph_file(tmp_path, models, dynamics_path):
+    """The shipped graph with the ingest's observations routed through the test, on the
+    shipped models (quick KiloOSF, full dynamics)."""
     doc = yaml.safe_load((REPO / "src/osf_bringup/graphs/sim_perception.yaml").read_text())
     doc["nodes"]["camera_ingest"]["remaps"] = {"/osf/observation": "/test/ingested"}
     path = tmp_path / "graph.yaml"
     path.write_text(yaml.safe_dump(doc))
     overrides = {
-        "estimator": {"model_dir": str(quick_models.cache / "kiloosf"), "preset": "quick",
+        "estimator": {"model_dir": str(models.cache / "kiloosf"), "preset": models.preset,
                       "light.population": 12, "light.iterations": 2,
                       "state_file": str(tmp_path / "last_scene.json")},
         # MPPI cut to what an 8-action push needs (the appendix's 800 x 30 plans 4x longer)
-        "planner": {"model_path": str(model_path(dynamics_cache, "quick")),
+        "planner": {"model_path": str(dynamics_path),
                     "samples": 400, "horizon": 15, "wait_warning": 2.0},
     }
     return GraphFile.load(path, overrides)
@@ -163,15 +163,15 @@ def run_episode(node, watcher, launcher, reset, action, seed, drop=False, kill_a
 
 
 def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp_path,
-                                                                 quick_models, quick_dynamics):
-    for name in NAMES:
-        quick_models(name)
+                                                                 shipped_models,
+                                                                 shipped_dynamics):
     context, domain_id = ros_context
     node = rclpy.create_node("graph_test", context=context)
     watcher = Watcher(node)
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
     action = ActionClient(node, PushToGoal, "/osf/push_to_goal")
-    launcher = Launcher(graph_file(tmp_path, quick_models, quick_dynamics[2]), tmp_path / "logs",
+    graph = graph_file(tmp_path, shipped_models, shipped_dynamics[1])
+    launcher = Launcher(graph, tmp_path / "logs",
                         env={"ROS_DOMAIN_ID": str(domain_id)}).start()
     report = {}
     try:

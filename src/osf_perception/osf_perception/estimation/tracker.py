@@ -10,7 +10,10 @@ Ours, for pushes faster than tracking's sigma follows (the planner moves an obje
 per action): each object's tracking starts from its last pose or from that pose moved as its
 masks' triangulated centre moved, whichever matches the masks better; after tracking, an object
 whose (1 - IoU) exceeds half of ``lost_after`` (a good track scores ~0.07) is a stray and gets
-the narrow per-object search (the refinement with its yaw sweep), the others held. The track is
+the narrow per-object search (the refinement with its yaw sweep), the others held; an object
+the last initial search itself matched worse than that (a model that fits its masks badly: the
+quick models at 128 px leave ~0.2) is a stray only a quarter of ``lost_after`` above that
+search's loss, or it would be searched again on every update for nothing. The track is
 lost when that leaves an object above ``lost_after`` (the world was reset, a person moved an
 object, a warm start was wrong), unless the last initial search could do no better on its own
 scene; the initial search then runs again on the same observation. A restarted estimator can
@@ -215,7 +218,7 @@ class Tracker:
             result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates)
             if masks and s.lost_after is not None:
                 losses = object_losses(self.models, result.poses[None], obs)[0]
-                strays = np.flatnonzero(losses > s.lost_after / 2)
+                strays = np.flatnonzero(losses > self._stray_bars())
                 if strays.size:
                     st.strays = [self.names[k] for k in strays]
                     result = self._recover(obs, result, strays, centres)
@@ -312,6 +315,14 @@ class Tracker:
         found = identify(self.models, obs, self._blobs, seed=self.settings.seed)
         self.state.identified += 1
         return replace(obs, labels=found.labels)
+
+    def _stray_bars(self) -> np.ndarray | float:
+        """The per-object loss above which a tracked object has left its masks (see the
+        module's docstring)."""
+        half = self.settings.lost_after / 2
+        if self.state.floor is None:
+            return half
+        return np.maximum(half, self.state.floor + self.settings.lost_after / 4)
 
     def _matches(self, losses: np.ndarray) -> bool:
         """Whether per-object losses are those of a track, not of a lost one; a scene the
