@@ -41,13 +41,20 @@ def quick_models(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def quick_dynamics(tmp_path_factory):
-    """(model, report, cache): the quick-preset PropNet dynamics, trained once per session."""
+def trained_dynamics(tmp_path_factory):
+    """(model, report, cache, preset): PropNet dynamics trained here once per session, for the
+    test of training: the quick preset's data with a third of its epochs (65 s instead of 95 s
+    here; 3.9 mm of 3-step rollout error against 5.7 mm for not moving). A third of its data
+    too did worse than not moving. Tests of what the planner does with a model take the
+    shipped one (``shipped_dynamics``)."""
+    from dataclasses import replace
+
     from osf_planner.propnet.training import PRESETS, train_dynamics
 
+    preset = replace(PRESETS["quick"], name="tiny", epochs=10)
     cache = tmp_path_factory.mktemp("dynamics-cache")
-    model, report = train_dynamics(PRESETS["quick"], cache, seed=0, progress=False)
-    return model, report, cache
+    model, report = train_dynamics(preset, cache, seed=0, progress=False)
+    return model, report, cache, preset
 
 
 def install_shipped_into(cache: Path, kind: str) -> list[Path]:

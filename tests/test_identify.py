@@ -15,6 +15,8 @@ from osf_perception.ingest import background_mask, pusher_silhouette, resize_vie
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.rig import SimRig
 
+from touching import mustard_against_the_cracker_box
+
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
 SETTINGS = TrackerSettings(light=None)
@@ -53,12 +55,20 @@ def errors(estimate, truth):
     return np.linalg.norm(estimate[:, :3] - truth[:, :3], axis=1)
 
 
+def against_the_cracker_box(sim, seed):
+    """Seed's scene with the mustard bottle against the cracker box, settled."""
+    sim.reset(seed, NAMES)
+    state = sim.state()
+    poses = mustard_against_the_cracker_box(state.poses, state.bbox_min, state.bbox_max)
+    return sim.reset(0, NAMES, poses, state.pusher[:2])
+
+
 @pytest.mark.parametrize("seed", [3, 8])
 def test_objects_are_named_and_found_from_masks_without_names(models, rig, seed):
     """Every object within 1.5 cm of where it truly is, each named right (an estimate with two
     objects swapped is centimetres off for both), from blobs alone; then a 4 cm push of one
     object is tracked, the blobs labelled at the last estimate, to within a third of not
-    following it. (Two objects touching are not yet found: see the package README.)"""
+    following it."""
     sim, observe = rig
     sim.reset(seed, NAMES)
     views, truth = observe()
@@ -77,6 +87,22 @@ def test_objects_are_named_and_found_from_masks_without_names(models, rig, seed)
     assert tracker.state.identified == 1     # tracked, not matched anew
     assert errors(tracked.poses, truth).max() < 0.015, errors(tracked.poses, truth)
     assert errors(tracked.poses, truth)[0] < still / 3
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_objects_touching_each_other_are_told_apart(models, rig, seed):
+    """The mustard bottle against the cracker box: one blob for the two in every camera, and
+    still each object within 1.5 cm, named right."""
+    sim, observe = rig
+    state = against_the_cracker_box(sim, seed)
+    views, truth = observe()
+    assert np.linalg.norm(truth[1, :2] - truth[0, :2]) < 0.06     # they touch once settled
+    blobs = unnamed_blobs(views, NAMES)
+    assert all(b.max() < len(NAMES) for b in blobs), [int(b.max()) for b in blobs]
+    tracker = Tracker(models, SETTINGS)
+    result = tracker.update(views)
+    assert errors(result.poses, truth).max() < 0.015, errors(result.poses, truth)
+    assert state.names == NAMES
 
 
 def test_background_masks_leave_out_shadows_and_the_pusher(rig):

@@ -18,6 +18,7 @@ from osf_perception.estimation.tracker import observation_from_views
 from osf_perception.kiloosf.renderer import RenderLight
 
 from ros_harness import REPO, NodeProcess, call_service, executable, spin_until
+from touching import mustard_against_the_cracker_box
 
 NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
 
@@ -217,7 +218,8 @@ def test_background_masks_without_names_through_the_graph(ros_context, estimator
     camera_ingest with background masks (blobs named object_k, the pusher left out), the
     estimator: every object found within 1.5 cm and named right in the scene of seed 3, then
     after a reset to seed 8 (the estimator labels the blobs at its last estimate, finds the
-    track lost and matches them anew)."""
+    track lost and matches them anew), then in seed 3's scene with the mustard bottle against
+    the cracker box (one blob for the two in every camera)."""
     context, domain_id = ros_context
     node = rclpy.create_node("background_test", context=context)
     bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
@@ -232,11 +234,19 @@ def test_background_masks_without_names_through_the_graph(ros_context, estimator
             NodeProcess(estimator_command, domain_id) as e:
         try:
             found = {}
-            for scene in ("seed 3", "seed 8"):
+            for scene in ("seed 3", "seed 8", "touching"):
                 if scene == "seed 3":
                     truth = latest.wait("/sim/ground_truth", 60.0)
+                    seed_3 = conv.scene_to_arrays(truth)
                 else:  # the reset's answer holds the new state, with the stamp it goes out by
                     request = ResetEpisode.Request(seed=8, object_names=NAMES)
+                    if scene == "touching":
+                        request.object_poses = [conv.array_to_pose(p) for p in
+                                                mustard_against_the_cracker_box(
+                                                    seed_3.poses, seed_3.bbox_min,
+                                                    seed_3.bbox_max)]
+                        request.pusher_position.x, request.pusher_position.y = \
+                            seed_3.pusher_position[:2]
                     answer = call(node, reset, request, 60.0)
                     assert answer.success, answer.message
                     truth = answer.scene

@@ -18,7 +18,7 @@ from osf_planner.propnet.rotations import (
     rotvec_to_quat,
     yaw_of,
 )
-from osf_planner.propnet.training import PRESETS, evaluate, reaching
+from osf_planner.propnet.training import evaluate, reaching
 from osf_planner.push_planner import PlanningError, PushPlanner, goal_cost
 from osf_sim_bridge.world import World
 
@@ -201,20 +201,20 @@ def test_goal_cost_prefers_reaching_the_goal():
     assert costs[0] == 0 and costs[1] == pytest.approx(0.2)
 
 
-def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(quick_dynamics):
-    model, report, cache = quick_dynamics
+def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(trained_dynamics):
+    model, report, cache, preset = trained_dynamics
     assert report["rollout_pos_err_mm"] < report["no_motion_pos_err_mm"], report
     # The saved file is the best epoch: evaluating it again gives its validation figures.
     from osf_planner.propnet.dataset import load_trajectories, split
     from osf_planner.propnet.model import model_path
     from osf_planner.propnet.training import data_dir
-    _, val = split(load_trajectories(data_dir(cache, PRESETS["quick"], 0)), 0.1, 0)
-    again = evaluate(PropNetDynamics.load(model_path(cache, "quick")), val.windows(3))
+    _, val = split(load_trajectories(data_dir(cache, preset, 0)), 0.1, 0)
+    again = evaluate(PropNetDynamics.load(model_path(cache, preset.name)), val.windows(3))
     assert again["rollout_pos_err_mm"] == pytest.approx(report["rollout_pos_err_mm"], rel=1e-4)
 
 
-def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
-    model, _, _ = quick_dynamics
+def test_planner_acts_within_bounds_and_refuses_bad_scenes(shipped_dynamics):
+    model, _ = shipped_dynamics
     with World() as world:
         goal = sample_task(world, seed=4)
         planner = PushPlanner(model, MPPIConfig(horizon=8, samples=64, iterations=2), seed=0)
@@ -230,8 +230,8 @@ def test_planner_acts_within_bounds_and_refuses_bad_scenes(quick_dynamics):
         planner.act(goal[:2], np.zeros(3), lo, hi)
 
 
-def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(quick_dynamics):
-    model, _, _ = quick_dynamics
+def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(shipped_dynamics):
+    model, _ = shipped_dynamics
     poses, pusher, lo, hi = scene([[0.0, 0.0]], [-0.09, 0.0])
     goal = poses[0].clone()
     goal[0, 0] += 0.06
@@ -252,7 +252,7 @@ def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(quick_dynamic
 
 
 # The task seeds among 0-9 whose start is within 0.15 m of its goal (0.143, 0.125, 0.149 m; the
-# others 0.17-0.27 m): 30 actions of a quick model cannot be asked to undo a larger scramble.
+# others 0.17-0.27 m): 30 actions cannot be asked to undo a larger scramble.
 TRUTH_SEEDS = (4, 6, 9)
 
 

@@ -16,14 +16,13 @@ from osf_bringup.launcher import Launcher
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.srv import ResetEpisode
-from osf_planner.propnet.model import model_path
 
 from ros_harness import REPO, call_service, send_goal, spin_until
 
 COMMAND_TIMEOUT = 0.5     # the bridge's, s
 
 
-def test_the_pusher_stops_when_the_planner_dies(ros_context, tmp_path, quick_dynamics):
+def test_the_pusher_stops_when_the_planner_dies(ros_context, tmp_path, shipped_dynamics):
     context, domain_id = ros_context
     node = rclpy.create_node("planner_loss_test", context=context)
     # (the world's stamp, position): judged on the world's clock, so a pause in delivery (a
@@ -37,7 +36,7 @@ def test_the_pusher_stops_when_the_planner_dies(ros_context, tmp_path, quick_dyn
     graph = GraphFile.load(REPO / "src/osf_bringup/graphs/sim_ground_truth.yaml", {
         "bridge": {"mode": "continuous", "publish_rate": 20.0, "settle_steps": 240,
                    "command_timeout": COMMAND_TIMEOUT},
-        "planner": {"model_path": str(model_path(quick_dynamics[2], "quick")),
+        "planner": {"model_path": str(shipped_dynamics[1]),
                     "timing": "continuous", "samples": 100, "horizon": 10}})
     launcher = Launcher(graph, tmp_path / "logs", env={"ROS_DOMAIN_ID": str(domain_id)}).start()
     try:

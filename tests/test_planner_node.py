@@ -1,4 +1,4 @@
-"""The planner node over ROS, as its installed executable, with quick dynamics trained here."""
+"""The planner node over ROS, as its installed executable, with the shipped dynamics."""
 
 import time
 
@@ -26,10 +26,10 @@ from ros_harness import (
 
 
 @pytest.fixture
-def planner_command(quick_dynamics):
-    _, _, cache = quick_dynamics
+def planner_command(shipped_dynamics):
+    _, path = shipped_dynamics
     return [executable("osf_planner", "planner"), "--ros-args",
-            "-p", f"model_path:={cache / 'dynamics' / 'propnet.quick.pt'}",
+            "-p", f"model_path:={path}",
             "-p", "samples:=64", "-p", "horizon:=8"]
 
 

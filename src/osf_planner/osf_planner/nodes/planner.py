@@ -376,6 +376,11 @@ class Planner(Node):
         ep, done = started
         reported = -1
         while not done.wait(0.05):
+            if self._closing.is_set() or not self.context.ok():
+                # Shutting down: end here, or the executor's worker thread loops on and the
+                # process outlives its SIGINT (Python joins those threads at exit).
+                self._inbox.put(("cancel", ep, time.monotonic()))
+                return self._result(ep)
             if handle.is_cancel_requested:
                 self._inbox.put(("cancel", ep, time.monotonic()))
                 self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
