@@ -16,6 +16,13 @@ Per scene (seed fixed by its index): 3 objects placed by the appendix's scene sa
    (TRACKING_APPEARANCE, 500 x 2, appearance MSE over the whole image against renders
    composited over an empty-table capture), with the estimated light. Beside every tracking
    error, a tracker that keeps its start (no motion), and the pushed object's error alone.
+4. (part unlabeled) the first estimate from masks without names: the first views at the
+   cameras' native size with shadows, background-subtracted as camera_ingest does it (the
+   pusher left out), blobs named object_k; the Tracker identifies the objects, then searches;
+5. (part prior) the first estimate from a detector's poses, each object 3 cm and 20 degrees
+   off, by the Tracker's prior search (REAL_FROM_PRIOR, 125 x 15 at sigma 0.05) and refinement;
+6. (part other_objects) the labelled-mask figures (1 and 3 with masks) on scenes of three other
+   catalogue objects (OTHER_OBJECTS), trained with the same preset.
 The oracle runs the same CMA-ES searches, losses and starts (the searches alone) with PyBullet
 rendering the true shapes (the same TinyRenderer that made the images) instead of KiloOSF, on the
 first --oracle-scenes scenes.
@@ -23,8 +30,10 @@ Errors are position (cm) and yaw modulo 180 degrees (a silhouette cannot tell a 
 three objects are box-like), light as the angle between directions.
 
 Every scene's record is saved under the cache, keyed by a digest of the estimation code, the
-models and the settings, so an interrupted run resumes.
+models and the settings, so an interrupted run resumes; a run of some ``--parts`` adds what the
+saved records lack and keeps the other parts' figures from the last JSON (``notes.runs``).
 Usage: source tools/env.sh && python benchmarks/estimation.py [--scenes 20] [--oracle-scenes 5]
+       [--parts labelled unlabeled prior other_objects]
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ import copy
 import json
 import statistics
 import sys
+import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -50,6 +60,7 @@ from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.pose import (
     INITIAL_MASKS,
     INITIAL_START,
+    REAL_FROM_PRIOR,
     REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
@@ -61,7 +72,8 @@ from osf_perception.estimation.pose import (
     refine_estimate,
 )
 from osf_perception.estimation.tracker import Tracker, TrackerSettings
-from osf_perception.kiloosf.model import KiloOSF, model_path
+from osf_perception.ingest import background_mask, pusher_silhouette, resize_view
+from osf_perception.kiloosf.model import KiloOSF, ModelFileError, model_path
 from osf_perception.kiloosf.renderer import RenderLight
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
@@ -69,7 +81,16 @@ from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    REPO,
+    RESULTS,
+    code_digest,
+    file_digest,
+    settings_key,
+    write_results,
+)
+
+RESULTS_FILE = RESULTS / "estimation.json"
 
 # What the scenes run: the estimation and rendering code, and this script.
 _PERCEPTION = REPO / "src" / "osf_perception" / "osf_perception"
@@ -153,11 +174,13 @@ SLOW = {"speed": (0.05, 0.10), "aim_centre": False}
 FAST = {"speed": (0.30, 0.45), "aim_centre": True, "steps": 3}
 
 
-def simulate_scene(seed: int, steps: int):
+def simulate_scene(seed: int, steps: int, objects: list[str] = OBJECTS, unlabeled: bool = False):
     """The scene's first views, and for each of the slow and the fast push a sequence of views
-    from that same arrangement, with the ground truth and the pushed object's index."""
+    from that same arrangement, with the ground truth and the pushed object's index; with
+    ``unlabeled``, also the first views as camera_ingest makes them from background
+    subtraction (``unlabeled_views``)."""
     rng = np.random.default_rng(seed)
-    specs = [object_spec(n) for n in OBJECTS]
+    specs = [object_spec(n) for n in objects]
     layout = sample_scene(rng, specs)
     light_dir = random_light(rng)
     sim_light = Light(direction=light_dir, shadow=False)
@@ -167,7 +190,7 @@ def simulate_scene(seed: int, steps: int):
     with World() as empty:
         empty.reset([], np.zeros((0, 7)))
         background = np.stack([empty.render(c, sim_light).rgb for c in sims])
-    target = int(rng.integers(len(OBJECTS)))
+    target = int(rng.integers(len(objects)))
     sequences, settled = {}, None
     with World() as world:
         for name, push in (("slow", SLOW), ("fast", FAST)):
@@ -180,8 +203,10 @@ def simulate_scene(seed: int, steps: int):
             speed = float(rng.uniform(*push["speed"]))
             # Both pushes start from the one settled arrangement the first views show.
             poses = layout.poses if settled is None else settled
-            world.reset(OBJECTS, poses, poses[target, :2] - d * reach,
+            world.reset(objects, poses, poses[target, :2] - d * reach,
                         settle_steps=None if settled is None else 0)
+            if settled is None and unlabeled:
+                sequences["unlabeled_views"] = background_views(world, rig, light_dir)
             settled = world.object_poses() if settled is None else settled
             frames = []
             for step in range(push.get("steps", steps) + 1):
@@ -196,10 +221,33 @@ def simulate_scene(seed: int, steps: int):
     return sequences, target, light_dir, sim_light
 
 
-def views_of(obs: ObservedViews, masks: bool) -> list[ViewArrays]:
+def background_views(world: World, rig, light_dir) -> list[ViewArrays]:
+    """The world's views as the simulated graph's camera_ingest makes them with
+    ``mask_source: background``: each calibrated camera at its native size with shadows,
+    subtracted from its empty-table capture under the same light (the pusher's silhouette left
+    out, at the ingest's default 1.5 cm x 12 cm), then resized to SIZE; blobs named object_k."""
+    light = Light(direction=light_dir)
+    with World() as empty:
+        empty.reset([], np.zeros((0, 7)))
+        captures = [empty.render(SimCamera.from_calibration(c), light).rgb for c in rig]
+    views = []
+    for c, capture in zip(rig, captures, strict=True):
+        rgb = world.render(SimCamera.from_calibration(c), light).rgb
+        h, w = rgb.shape[:2]
+        pusher = pusher_silhouette(c, w, h, world.pusher_position(), 0.015, 0.12)
+        blobs = background_mask(rgb, capture, exclude=pusher)
+        small, mask, intr = resize_view(rgb, blobs, c.intrinsics, SIZE, SIZE)
+        views.append(ViewArrays(c.name, small, mask,
+                                [f"object_{i}" for i in range(1, int(blobs.max()) + 1)],
+                                intr, c.table_from_camera))
+    return views
+
+
+def views_of(obs: ObservedViews, masks: bool, objects: list[str] = OBJECTS
+             ) -> list[ViewArrays]:
     """The observation as the estimator node receives it (labelled masks, or none)."""
     return [ViewArrays(c.name, obs.rgb[i], obs.labels[i] if masks else None,
-                       list(OBJECTS) if masks else [], c.intrinsics, c.table_from_camera)
+                       list(objects) if masks else [], c.intrinsics, c.table_from_camera)
             for i, c in enumerate(obs.cameras)]
 
 
@@ -214,35 +262,86 @@ def tracked(errors_of, truths, start: np.ndarray, step) -> dict:
     return out
 
 
-def ours(models, sequences, seed: int, light_dir) -> dict:
+def ours(models, sequences, seed: int, light_dir, objects: list[str] = OBJECTS,
+         whole: bool = True) -> dict:
     """KiloOSF through the node's Tracker: the default initial estimate, the light, then each
-    sequence tracked with masks and, apart, by appearance, with the estimated light."""
+    sequence tracked with masks and, apart, by appearance, with the estimated light. Not
+    ``whole`` (other objects): the labelled-mask figures alone, the initial estimate and the
+    tracking with masks."""
     truth0, obs0 = sequences["slow"]["frames"][0]
     backgrounds = {c.name: obs0.background[i] for i, c in enumerate(obs0.cameras)}
     tracker = Tracker(models, TrackerSettings(seed=seed), backgrounds)
-    first = tracker.update(views_of(obs0, True))
-    light = tracker.estimate_light(views_of(obs0, True))
+    first = tracker.update(views_of(obs0, True, objects))
     rec = {"initial_pos_err_cm": position_errors_cm(first.poses, truth0).tolist(),
            "initial_yaw_err_deg": yaw_errors_deg(first.poses, truth0).tolist(),
-           "initial_s": first.seconds,
-           "light_err_deg": light_error_deg(light.light.direction, light_dir),
-           "light_s": light.seconds}
-    rec.update(appendix_stage(models, obs0, truth0, seed, None))
+           "initial_s": first.seconds}
+    if whole:
+        light = tracker.estimate_light(views_of(obs0, True, objects))
+        rec.update({"light_err_deg": light_error_deg(light.light.direction, light_dir),
+                    "light_s": light.seconds})
+        rec.update(appendix_stage(models, obs0, truth0, seed, None))
     after_light = tracker.state
+    modes = (("tracking", TRACKING_MASKS, True), ("tracking_mse", TRACKING_APPEARANCE, False))
     for name, seq in sequences.items():
         truths = [t for t, _ in seq["frames"][1:]]
-        for mode, search, masks in (("tracking", TRACKING_MASKS, True),
-                                    ("tracking_mse", TRACKING_APPEARANCE, False)):
+        for mode, search, masks in modes if whole else modes[:1]:
             t = Tracker(models, TrackerSettings(tracking=search, seed=seed), backgrounds)
             t.state = copy.deepcopy(after_light)
 
             def step(i, t=t, seq=seq, masks=masks):
-                result = t.update(views_of(seq["frames"][i][1], masks))
+                result = t.update(views_of(seq["frames"][i][1], masks, objects))
                 return result.poses, result.seconds
             key = mode if name == "slow" else f"fast_{mode}"
             rec[key] = tracked(position_errors_cm, truths, first.poses, step)
             rec[key]["searched_again"] = t.state.reinitialised
     return rec
+
+
+def named_right(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per object, whether its estimate lies nearer its own true position than any other's:
+    an estimate with two objects swapped is wrong for both."""
+    d = np.linalg.norm(estimate[:, None, :2] - truth[None, :, :2], axis=2)
+    return np.argmin(d, axis=1) == np.arange(len(truth))
+
+
+def unlabeled(models, views: list[ViewArrays], truth: np.ndarray, seed: int) -> dict:
+    """The first estimate from background masks without names, as the node makes it (the
+    Tracker's identification, then its initial search and refinement), timed whole."""
+    tracker = Tracker(models, TrackerSettings(seed=seed))
+    t0 = time.perf_counter()
+    first = tracker.update(views)
+    return {"pos_err_cm": position_errors_cm(first.poses, truth).tolist(),
+            "yaw_err_deg": yaw_errors_deg(first.poses, truth).tolist(),
+            "named_right": named_right(first.poses, truth).tolist(),
+            "s": time.perf_counter() - t0,
+            "blobs_per_view": [int(len(v.labels)) for v in views]}
+
+
+# A detector's poses: each object this far off, in a direction drawn per object, and turned
+# this much either way, as the issue asks of the prior search (17).
+PRIOR_OFF_M, PRIOR_OFF_DEG = 0.03, 20.0
+
+
+def from_prior(models, obs: ObservedViews, truth: np.ndarray, seed: int) -> dict:
+    """The estimate started from a detector's poses (the Tracker's prior search, 125 x 15 at
+    sigma 0.05, then its refinement) instead of the initial search, with labelled masks."""
+    rng = np.random.default_rng(1_000 + seed)
+    prior = truth.copy()
+    for k in range(len(prior)):
+        heading = rng.uniform(0, 2 * np.pi)
+        prior[k, :2] += PRIOR_OFF_M * np.array([np.cos(heading), np.sin(heading)])
+        turn = Rotation.from_euler("z", float(rng.choice([-1, 1])) * PRIOR_OFF_DEG,
+                                   degrees=True)
+        prior[k, 3:] = (turn * Rotation.from_quat(truth[k, 3:])).as_quat()
+    tracker = Tracker(models, TrackerSettings(seed=seed))
+    tracker.set_prior(prior)
+    t0 = time.perf_counter()
+    result = tracker.update(views_of(obs, True, [m.name for m in models]))
+    return {"pos_err_cm": position_errors_cm(result.poses, truth).tolist(),
+            "yaw_err_deg": yaw_errors_deg(result.poses, truth).tolist(),
+            "prior_pos_err_cm": position_errors_cm(prior, truth).tolist(),
+            "prior_yaw_err_deg": yaw_errors_deg(prior, truth).tolist(),
+            "s": time.perf_counter() - t0}
 
 
 def appendix_stage(objects, obs, truth, seed: int, scorer) -> dict:
@@ -296,17 +395,29 @@ def oracle(sequences, sim_light, seed: int) -> dict:
     return rec
 
 
-def run_scene(seed: int, models, steps: int, with_oracle: bool) -> dict:
-    sequences, target, light_dir, sim_light = simulate_scene(seed, steps)
-    truth0 = sequences["slow"]["frames"][0][0]
-    record = {"seed": seed, "pushed": target,
-              "pushed_cm": {name: float(position_errors_cm(seq["frames"][-1][0],
-                                                           truth0)[target])
-                            for name, seq in sequences.items()},
-              "speed": {name: seq["speed"] for name, seq in sequences.items()},
-              "ours": ours(models, sequences, seed, light_dir)}
-    if with_oracle:
+def run_scene(seed: int, models, steps: int, wanted: set[str], objects: list[str] = OBJECTS,
+              record: dict | None = None) -> dict:
+    """The scene's record with the parts in ``wanted`` (ours, oracle, unlabeled, prior) that
+    ``record``, the one saved, lacks."""
+    record = dict(record or {})
+    missing = wanted - set(record)
+    sequences, target, light_dir, sim_light = simulate_scene(seed, steps, objects,
+                                                             "unlabeled" in missing)
+    first_views = sequences.pop("unlabeled_views", None)
+    truth0, obs0 = sequences["slow"]["frames"][0]
+    record.update({"seed": seed, "objects": list(objects), "pushed": target,
+                   "pushed_cm": {name: float(position_errors_cm(seq["frames"][-1][0],
+                                                                truth0)[target])
+                                 for name, seq in sequences.items()},
+                   "speed": {name: seq["speed"] for name, seq in sequences.items()}})
+    if "ours" in missing:
+        record["ours"] = ours(models, sequences, seed, light_dir, objects, objects == OBJECTS)
+    if "oracle" in missing:
         record["oracle"] = oracle(sequences, sim_light, seed)
+    if "unlabeled" in missing:
+        record["unlabeled"] = unlabeled(models, first_views, truth0, seed)
+    if "prior" in missing:
+        record["prior"] = from_prior(models, obs0, truth0, seed)
     return record
 
 
@@ -338,26 +449,26 @@ def summarise(records: list[dict], who: str) -> dict:
 
     def flat(key):
         return np.concatenate([np.ravel(r[key]) for r in rows])
-    moved = flat("appendix_moved_cm")
     out = {
         "scenes": len(rows),
         "pos_err_cm_mean": float(flat("initial_pos_err_cm").mean()),
         "pos_err_cm_max": float(flat("initial_pos_err_cm").max()),
         "yaw_err_deg_mean": float(flat("initial_yaw_err_deg").mean()),
-        "initial_s_median": statistics.median(r["initial_s"] for r in rows),
-        "appendix_search_only": {
+        "initial_s_median": statistics.median(r["initial_s"] for r in rows)}
+    if "appendix_moved_cm" in rows[0]:
+        moved = flat("appendix_moved_cm")
+        out["appendix_search_only"] = {
             "pos_err_cm_mean": float(flat("appendix_pos_err_cm").mean()),
             "yaw_err_deg_mean": float(flat("appendix_yaw_err_deg").mean()),
             "initial_s_median": statistics.median(r["appendix_s"] for r in rows),
             "objects_moved_from_start": int((moved > 1e-6).sum()),
             "objects": int(moved.size),
             "moved_from_start_cm_max": float(moved.max()),
-            "turned_from_start_deg_max": float(flat("appendix_turned_deg").max())},
-        "appendix_then_refine": {
+            "turned_from_start_deg_max": float(flat("appendix_turned_deg").max())}
+        out["appendix_then_refine"] = {
             "pos_err_cm_mean": float(flat("appendix_refined_pos_err_cm").mean()),
             "yaw_err_deg_mean": float(flat("appendix_refined_yaw_err_deg").mean()),
-            "initial_s_median": statistics.median(r["appendix_refined_s"] for r in rows)},
-    }
+            "initial_s_median": statistics.median(r["appendix_refined_s"] for r in rows)}
     for key in ("tracking", "tracking_mse", "fast_tracking", "fast_tracking_mse"):
         figures = tracking_figures(records, who, key)
         if figures:
@@ -368,35 +479,8 @@ def summarise(records: list[dict], who: str) -> dict:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--scenes", type=int, default=20)
-    parser.add_argument("--oracle-scenes", type=int, default=5)
-    parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--preset", default="full")
-    args = parser.parse_args()
-    cache = default_cache_dir()
-    models = [KiloOSF.load(model_path(cache, n, args.preset), n) for n in OBJECTS]
-    searches = {"initial": INITIAL_START, "appendix_initial": INITIAL_MASKS,
-                "refine": REFINE_MASKS, "tracking": TRACKING_MASKS,
-                "tracking_mse": TRACKING_APPEARANCE}
-    settings = {"preset": args.preset, "steps": args.steps, "size": SIZE,
-                "searches": {k: asdict(v) for k, v in searches.items()},
-                "code": code_digest(CODE),
-                "models": [file_digest(model_path(cache, n, args.preset)) for n in OBJECTS]}
-    key = settings_key(settings)
-    store = cache / "benchmarks" / "estimation" / key
-    store.mkdir(parents=True, exist_ok=True)
-    records = []
-    for seed in tqdm(range(args.scenes), desc="estimation benchmark", unit="scene"):
-        path = store / f"scene_{seed:03d}.json"
-        with_oracle = seed < args.oracle_scenes
-        record = json.loads(path.read_text()) if path.exists() else None
-        if record is None or (with_oracle and "oracle" not in record):
-            record = run_scene(seed, models, args.steps, with_oracle)
-            atomic_write_json(path, record, indent=None)
-        records.append(record)
+def labelled_figures(records: list[dict]) -> dict:
+    """Ours from labelled masks, the oracle on its scenes and the speed ratios to it."""
     figures = summarise(records, "ours")
     oracle_figures = summarise(records, "oracle")
     paired = [r for r in records if "oracle" in r]
@@ -410,13 +494,178 @@ def main() -> None:
                                                         / ours_paired[mode]["s_median"])
         figures["speed_ratio_vs_oracle"] = figures["speed_ratio_vs_oracle_initial"]
         figures["ours_on_oracle_scenes"] = ours_paired
+    if "tracking_mse" in figures:   # the issue's names for masks in the first frame only
+        figures["first_mask_only"] = {
+            "tracking_pos_err_cm_mean": figures["tracking_mse"]["pos_err_cm_mean"],
+            "tracking_pushed_pos_err_cm_mean": figures["tracking_mse"]["pushed_pos_err_cm_mean"],
+            "fast_tracking_pos_err_cm_mean":
+                figures.get("fast_tracking_mse", {}).get("pos_err_cm_mean"),
+            "light": "estimated"}
+    return figures
+
+
+PARTS = ("labelled", "unlabeled", "prior", "other_objects")
+# Three catalogue objects besides the task's three, to show nothing is tuned to those: a box
+# of other proportions, a tall bottle, and the bowl (round, concave).
+OTHER_OBJECTS = ["004_sugar_box", "021_bleach_cleanser", "024_bowl"]
+NEW_PART_KEYS = ("unlabeled", "prior", "other_objects")
+
+
+def load_models(cache: Path, objects: list[str], preset: str) -> list[KiloOSF]:
+    """The objects' models; a clear error naming the training command when one is missing."""
+    try:
+        return [KiloOSF.load(model_path(cache, n, preset), n) for n in objects]
+    except ModelFileError as err:
+        sys.exit(f"estimation: {err}\n  train them: train_kiloosf --preset {preset} "
+                 f"--object <name> for each of {' '.join(objects)}")
+
+
+def scene_records(store: Path, scenes: int, models, steps: int, wanted_of, objects, desc: str
+                  ) -> list[dict]:
+    """Every scene's record, the parts ``wanted_of(seed)`` it lacks run and saved."""
+    store.mkdir(parents=True, exist_ok=True)
+    records = []
+    for seed in tqdm(range(scenes), desc=desc, unit="scene"):
+        path = store / f"scene_{seed:03d}.json"
+        record = json.loads(path.read_text()) if path.exists() else None
+        if record is None or not wanted_of(seed) <= set(record):
+            record = run_scene(seed, models, steps, wanted_of(seed), objects, record)
+            atomic_write_json(path, record, indent=None)
+        records.append(record)
+    return records
+
+
+def unlabeled_figures(records: list[dict]) -> dict:
+    rows = [r["unlabeled"] for r in records if "unlabeled" in r]
+    if not rows:
+        return {}
+    err = np.concatenate([r["pos_err_cm"] for r in rows])
+    named = np.concatenate([r["named_right"] for r in rows])
+    return {"scenes": len(rows), "pos_err_cm_mean": float(err.mean()),
+            "pos_err_cm_max": float(err.max()),
+            "yaw_err_deg_mean": float(np.mean(np.concatenate([r["yaw_err_deg"]
+                                                              for r in rows]))),
+            "identity_accuracy": float(named.mean()),
+            "initial_s_median": statistics.median(r["s"] for r in rows),
+            "initial_s_max": max(r["s"] for r in rows),
+            "scenes_with_merged_blobs": sum(min(r["blobs_per_view"]) < len(r["named_right"])
+                                            for r in rows)}
+
+
+def prior_figures(records: list[dict]) -> dict:
+    rows = [r["prior"] for r in records if "prior" in r]
+    if not rows:
+        return {}
+
+    def mean(key):
+        return float(np.mean(np.concatenate([r[key] for r in rows])))
+    return {"scenes": len(rows), "pos_err_cm_mean": mean("pos_err_cm"),
+            "pos_err_cm_max": float(np.max(np.concatenate([r["pos_err_cm"] for r in rows]))),
+            "yaw_err_deg_mean": mean("yaw_err_deg"),
+            "prior_pos_err_cm_mean": mean("prior_pos_err_cm"),
+            "prior_yaw_err_deg_mean": mean("prior_yaw_err_deg"),
+            "s_median": statistics.median(r["s"] for r in rows)}
+
+
+def with_earlier_parts(figures: dict, notes: dict, parts: list[str], path: Path) -> dict:
+    """A run of some ``--parts`` keeps the other parts' figures from the last JSON, each with
+    the command and date of the run that measured it (``notes.runs``)."""
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return figures
+    runs = earlier.get("notes", {}).get("runs", {})
+    for part in PARTS:
+        if part in parts:
+            continue
+        keys = [part] if part in NEW_PART_KEYS else [k for k in earlier.get("figures", {})
+                                                      if k not in NEW_PART_KEYS]
+        for k in keys:
+            if k in earlier.get("figures", {}):
+                figures[k] = earlier["figures"][k]
+        if any(k in earlier.get("figures", {}) for k in keys):
+            notes["runs"][part] = runs.get(part, {"command": earlier.get("command"),
+                                                  "date": earlier.get("date")})
+    return figures
+
+
+def task_figures(args, models, store: Path, parts: list[str]) -> dict:
+    """The parts run on the task's objects, their scenes shared (one record per scene)."""
+    def wanted(seed):
+        out = set()
+        if "labelled" in parts:
+            out |= {"ours", "oracle"} if seed < args.oracle_scenes else {"ours"}
+        return out | {p for p in ("unlabeled", "prior") if p in parts}
+    records = scene_records(store, args.scenes, models, args.steps, wanted, OBJECTS,
+                            "estimation benchmark")
+    figures = labelled_figures(records) if "labelled" in parts else {}
+    if "unlabeled" in parts:
+        figures["unlabeled"] = unlabeled_figures(records)
+    if "prior" in parts:
+        figures["prior"] = prior_figures(records)
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--oracle-scenes", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--preset", default="full")
+    parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                        help="labelled: the labelled-mask figures with the oracle beside them; "
+                             "unlabeled: from background masks without names; prior: from a "
+                             "detector's poses; other_objects: the labelled-mask figures on "
+                             f"{', '.join(OTHER_OBJECTS)}")
+    args = parser.parse_args()
+    cache = default_cache_dir()
+    searches = {"initial": INITIAL_START, "appendix_initial": INITIAL_MASKS,
+                "refine": REFINE_MASKS, "tracking": TRACKING_MASKS,
+                "tracking_mse": TRACKING_APPEARANCE, "prior": REAL_FROM_PRIOR}
+
+    def settings_of(objects):
+        return {"preset": args.preset, "steps": args.steps, "size": SIZE, "objects": objects,
+                "searches": {k: asdict(v) for k, v in searches.items()},
+                "code": code_digest(CODE),
+                "models": [file_digest(model_path(cache, n, args.preset)) for n in objects]}
+
+    figures: dict = {}
+    run = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
+           "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    notes_runs = {part: run for part in args.parts}
+    stores = {}
+    task_parts = [p for p in args.parts if p != "other_objects"]
+    if task_parts:
+        store = cache / "benchmarks" / "estimation" / settings_key(settings_of(OBJECTS))
+        stores["task_objects"] = str(store)
+        figures.update(task_figures(args, load_models(cache, OBJECTS, args.preset), store,
+                                    task_parts))
+    if "other_objects" in args.parts:
+        others = load_models(cache, OTHER_OBJECTS, args.preset)
+        store = (cache / "benchmarks" / "estimation"
+                 / settings_key(settings_of(OTHER_OBJECTS)))
+        stores["other_objects"] = str(store)
+        records = scene_records(store, args.scenes, others, args.steps, lambda seed: {"ours"},
+                                OTHER_OBJECTS, "estimation benchmark, other objects")
+        figures["other_objects"] = {"objects": OTHER_OBJECTS, **summarise(records, "ours")}
+    notes = {"runs": notes_runs}
+    figures = with_earlier_parts(figures, notes, args.parts, RESULTS_FILE)
     write_results("estimation", figures, notes={
+        **notes, "stores": stores,
+        "prior_off": f"{PRIOR_OFF_M * 100:.0f} cm in a direction drawn per object and "
+                     f"{PRIOR_OFF_DEG:.0f} degrees either way",
         "targets": {"pos_err_cm_mean": "<= 1.0", "yaw_err_deg_mean": "<= 5",
                     "initial_s_median": "<= 60 (issue 18: <= 10 at <= 0.35 cm, 4.5 deg)",
                     "tracking.pos_err_cm_mean": "<= 1.0", "tracking.s_median": "<= 2",
                     "tracking_mse.pos_err_cm_mean": "<= 1.5", "tracking_mse.s_median": "<= 30",
-                    "light_err_deg_mean": "<= 10"},
-        "searches": settings["searches"],
+                    "light_err_deg_mean": "<= 10",
+                    "unlabeled.pos_err_cm_mean": "<= 1.0",
+                    "unlabeled.identity_accuracy": "1.0",
+                    "unlabeled.initial_s_median": "<= 30",
+                    "first_mask_only.tracking_pos_err_cm_mean": "<= 1.5",
+                    "prior.pos_err_cm_mean": "<= 0.5"},
+        "searches": {k: asdict(v) for k, v in searches.items()},
         "scenes": args.scenes, "oracle_scenes": min(args.oracle_scenes, args.scenes),
         "steps": args.steps, "fast_steps": FAST["steps"], "image_size": SIZE,
         "pushes": {"slow": SLOW, "fast": FAST},
@@ -434,8 +683,19 @@ def main() -> None:
                   "the masks' motion, no search again of strays); "
                   "the true light; no light search",
         "mse_tracking": "masks in the first frame only; renders composited over an "
-                        "empty-table capture, MSE over the whole image",
-        "records": str(store)})
+                        "empty-table capture, MSE over the whole image; first_mask_only "
+                        "repeats its figures under the issue's names",
+        "unlabeled": "the first estimate from background masks at the cameras' native size "
+                     "with shadows, the pusher's silhouette left out, blobs without names "
+                     "(the node's identification, initial search and refinement, timed "
+                     "whole); identity_accuracy: objects whose estimate lies nearest their own "
+                     "true position",
+        "prior": "the Tracker's prior search (REAL_FROM_PRIOR) then its refinement, from a "
+                 "detector's poses this far off (prior_off), labelled masks",
+        "other_objects": "the labelled-mask figures (initial estimate, tracking with masks) on "
+                         "scenes of other catalogue objects; no light search, no appendix "
+                         "stage, no appearance tracking"})
+
 
 if __name__ == "__main__":
     main()
