@@ -158,6 +158,7 @@ class Tracker:
         self.settings = settings or TrackerSettings()
         self.state = TrackerState()
         self._blobs: np.ndarray | None = None   # this update's masks without names
+        self._found: np.ndarray | None = None   # the poses their identification settled on
 
     def _check_masks(self, obs: ObservedViews, search: PoseSearch) -> None:
         if search.loss == "mse" or obs.labels is None:
@@ -200,6 +201,7 @@ class Tracker:
         prior, st.prior = st.prior, None
         search = s.prior if prior is not None else s.initial if first else s.tracking
         self._blobs = blobs = unnamed_blobs(views, self.names)
+        self._found = None
         obs = observation_from_views(views, self.names, st.light,
                                      search.loss != "mse" and blobs is None, self.backgrounds)
         if blobs is not None:
@@ -314,6 +316,7 @@ class Tracker:
             return replace(obs, labels=label_blobs(self.models, at, obs, self._blobs))
         found = identify(self.models, obs, self._blobs, seed=self.settings.seed)
         self.state.identified += 1
+        self._found = found.poses
         return replace(obs, labels=found.labels)
 
     def _stray_bars(self) -> np.ndarray | float:
@@ -337,6 +340,19 @@ class Tracker:
         s = self.settings
         result = estimate_poses(self.models, obs, s.initial if prior is None else s.prior,
                                 prior, seed=s.seed)
+        if prior is None and self._found is not None:
+            # A blob split between touching objects by the rendered label map can leave one
+            # object's masks that triangulate far off (a potted meat can 17 cm away and 9 cm
+            # up in one benchmark scene, identified within 1 cm): an object searched further
+            # from where it was identified than its own footprint's half-diagonal takes the
+            # identification's pose where that matches its masks better.
+            found = self._found
+            reach = np.array([np.linalg.norm((m.bbox[1] - m.bbox[0])[:2]) / 2
+                              for m in self.models])
+            far = np.linalg.norm(result.poses[:, :2] - found[:, :2], axis=1) > reach
+            if far.any():
+                better = self._better_per_object(result.poses, found, obs)
+                result = replace(result, poses=np.where(far[:, None], better, result.poses))
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
             result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
         return result
