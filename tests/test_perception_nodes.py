@@ -53,6 +53,17 @@ def position_errors(scene: SceneState, truth: SceneState) -> dict[str, float]:
                     strict=True))
 
 
+def node_command(package: str, name: str, *params: str) -> list:
+    """The installed executable with ``params`` (``name:=value``) as ROS parameters."""
+    return [executable(package, name), "--ros-args", *[a for p in params for a in ("-p", p)]]
+
+
+def ingest_command(*params: str) -> list:
+    """camera_ingest on the simulated rig's calibration file."""
+    return node_command("osf_perception", "camera_ingest",
+                        f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}", *params)
+
+
 @pytest.fixture
 def estimator_command(shipped_models):
     return [executable("osf_perception", "estimator"), "--ros-args",
@@ -69,11 +80,10 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
                                                                 estimator_command):
     context, domain_id = ros_context
     node = rclpy.create_node("chain_test", context=context)
-    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-              "-p", "mode:=continuous", "-p", "publish_rate:=1.0", "-p", "settle_steps:=240",
-              "-p", "render_width:=320", "-p", "render_height:=240"]
-    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
-              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}"]
+    bridge = node_command("osf_sim_bridge", "pybullet_bridge", "mode:=continuous",
+                          "publish_rate:=1.0", "settle_steps:=240", "render_width:=320",
+                          "render_height:=240")
+    ingest = ingest_command()
     latest = Latest(node, {"/osf/scene": SceneState, "/osf/light": LightEstimate,
                            "/osf/debug/overlay": Image, "/osf/observation": Observation,
                            "/osf/goal": SceneState, "/sim/ground_truth": SceneState})
@@ -222,11 +232,8 @@ def test_background_masks_without_names_through_the_graph(ros_context, estimator
     the cracker box (one blob for the two in every camera)."""
     context, domain_id = ros_context
     node = rclpy.create_node("background_test", context=context)
-    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-              "-p", "seed:=3", "-p", "settle_steps:=240"]
-    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
-              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}",
-              "-p", "mask_source:=background"]
+    bridge = node_command("osf_sim_bridge", "pybullet_bridge", "seed:=3", "settle_steps:=240")
+    ingest = ingest_command("mask_source:=background")
     latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
                            "/osf/observation": Observation})
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
@@ -270,11 +277,8 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
     1.5 cm, a third of not moving at all, every object judged on the simulator."""
     context, domain_id = ros_context
     node = rclpy.create_node("first_mask_test", context=context)
-    bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-              "-p", "seed:=3", "-p", "settle_steps:=240"]
-    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
-              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}",
-              "-p", "mask_frames:=first"]
+    bridge = node_command("osf_sim_bridge", "pybullet_bridge", "seed:=3", "settle_steps:=240")
+    ingest = ingest_command("mask_frames:=first")
     estimator = [*estimator_command, "-p", "light.population:=50", "-p", "light.iterations:=3",
                  "-p", "background_topic:=true", "-p", "tracking.loss:=mse",
                  "-p", "tracking.population:=500", "-p", "tracking.image_size:=32"]
