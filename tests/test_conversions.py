@@ -208,6 +208,34 @@ def test_pusher_state_round_trip_and_refusals():
         conv.pusher_state_to_array(msg)
 
 
+def test_arm_body_round_trip_and_refusals():
+    segments = np.array([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.07]],
+                         [[0.1, -0.2, 0.3], [0.35, -0.1, 0.12]],
+                         [[0.2, 0.2, 0.2], [0.2, 0.2, 0.1]]])    # pointing straight down
+    radii = np.array([0.05, 0.03, 0.02])
+    msg = conv.capsules_to_markers(segments, radii, Time(sec=3), "vx300s")
+    assert [(m.ns, m.id, m.header.frame_id) for m in msg.markers] == [
+        ("vx300s", k, conv.TABLE_FRAME) for k in range(3)]
+    back, back_radii = conv.markers_to_capsules(msg)
+    np.testing.assert_allclose(back, segments, atol=1e-12)
+    np.testing.assert_allclose(back_radii, radii)
+    assert conv.markers_to_capsules(conv.capsules_to_markers(np.zeros((0, 2, 3)), []))[0] \
+        .shape == (0, 2, 3)
+    with pytest.raises(conv.ConversionError, match="positive radius"):
+        conv.capsules_to_markers(segments, [0.05, float("nan"), 0.02])
+    msg.markers[1].pose.position.x = float("nan")
+    with pytest.raises(conv.ConversionError, match="body marker vx300s/1 holds NaN"):
+        conv.markers_to_capsules(msg)
+    msg.markers[1].pose.position.x = 0.0
+    msg.markers[2].type = msg.markers[2].SPHERE
+    with pytest.raises(conv.ConversionError, match="must be CYLINDERs"):
+        conv.markers_to_capsules(msg)
+    msg.markers[2].type = msg.markers[2].CYLINDER
+    msg.markers[0].header.frame_id = "map"
+    with pytest.raises(conv.ConversionError, match="'table' frame.*'map'"):
+        conv.markers_to_capsules(msg)
+
+
 def test_light_round_trip_and_refusals():
     light = conv.LightArrays([0.3, -0.4, 0.85], [0.0, 0.0, 0.0], 1.2, 0.004)
     back = conv.light_to_arrays(conv.arrays_to_light(light))

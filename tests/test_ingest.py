@@ -11,8 +11,12 @@ from osf_perception.ingest import (
     IngestError,
     ViewBundler,
     background_mask,
+    capsule_silhouette,
+    pusher_silhouette,
     resize_view,
 )
+
+from ros_harness import REPO
 
 
 def test_resizing_keeps_a_projected_point_on_the_same_relative_pixel():
@@ -50,6 +54,54 @@ def test_background_subtraction_labels_blobs_largest_first():
     frame[30:55, 40:75] = (20, 200, 40)    # large
     labels = background_mask(frame, empty)
     assert labels[40, 50] == 1 and labels[10, 10] == 2 and labels[0, 0] == 0
+
+
+def test_the_arms_body_is_kept_out_of_background_masks():
+    """The simulated ViperX pushing beside two objects, seen by the rig's cameras against
+    empty-table captures (no arm in them, as the bridge gives them): with the pusher alone
+    kept out, the arm's links make blobs of their own; with the body's capsules kept out
+    (``PusherKinematics.body``, as camera_ingest takes them from /pusher/body), every blob is
+    an object's and the objects keep most of their pixels."""
+    from scipy.spatial.transform import Rotation
+
+    from osf_interfaces.arrays import CameraArrays
+    from osf_interfaces.calibration_file import load_calibration
+    from osf_sim_bridge.camera import Light, SimCamera
+    from osf_sim_bridge.catalogue import object_spec
+    from osf_sim_bridge.world import ArmMount, World, WorldConfig
+    from osf_viperx.vx300s import SLEEP_POSE, PusherKinematics, load_mount
+
+    kinematics = PusherKinematics(load_mount(REPO / "calib" / "vx300s_mount.yaml"))
+    q = kinematics.solve([0.0, 0.10, 0.005], SLEEP_POSE + [0.0, 0.6, 0.3, 0.0, 0.5, 0.0])
+    names = ["003_cracker_box", "006_mustard_bottle"]
+    poses = [[x, y, object_spec(n).dimensions[2] / 2, *Rotation.from_euler("z", yaw).as_quat()]
+             for n, (x, y, yaw) in zip(names, [(0.06, -0.06, 0.4), (-0.09, 0.0, 1.2)], strict=True)]
+    cams = [SimCamera.from_calibration(c).scaled(320, 240)
+            for c in load_calibration(REPO / "calib" / "sim_default.yaml")]
+    with World(WorldConfig(settle_steps=0)) as empty:
+        empty.reset([], np.zeros((0, 7)), settle_steps=0)
+        captures = [empty.render(c, Light()).rgb for c in cams]
+    with World(WorldConfig(settle_steps=0), arm=ArmMount(kinematics.table_from_base,
+                                                          initial=tuple(q))) as world:
+        world.reset(names, np.array(poses), settle_steps=0)
+        frames = [world.render(c, Light()) for c in cams]
+    segments, radii = kinematics.body(q)
+    arm_blobs = 0
+    for cam, capture, frame in zip(cams, captures, frames, strict=True):
+        arrays = CameraArrays(cam.name, cam.intrinsics, cam.table_from_camera)
+        h, w = frame.labels.shape
+        pusher = pusher_silhouette(arrays, w, h, kinematics.tip(q), 0.015, 0.12)
+        body = capsule_silhouette(arrays, w, h, segments, radii + 0.01)
+        alone = background_mask(frame.rgb, capture, exclude=pusher)
+        arm_blobs += sum((frame.labels[alone == k] == 0).mean() > 0.5
+                         for k in range(1, alone.max() + 1))
+        labels = background_mask(frame.rgb, capture, exclude=pusher | body)
+        for k in range(1, labels.max() + 1):
+            assert (frame.labels[labels == k] > 0).mean() > 0.99, (cam.name, k)
+        for i in range(1, len(names) + 1):
+            seen = frame.labels == i
+            assert (labels[seen] > 0).mean() > 0.75, (cam.name, names[i - 1])
+    assert arm_blobs >= 2      # without the body, its links became objects
 
 
 def test_image_folder_source(tmp_path):

@@ -180,22 +180,34 @@ def test_yaml_parameters_reach_the_node_and_a_missing_mount_file_stops_it(ros_co
 
 def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
     """pybullet_bridge with pusher:=vx300s plays the robot; the driver pushes with it, and the
-    ground truth's pusher is the arm's tip."""
+    ground truth's pusher is the arm's tip. The driver's /pusher/body is the arm where its
+    joints are, and camera_ingest's background masks, which keep it out, hold no blob of the
+    arm: at most the one object in each view."""
+    from visualization_msgs.msg import MarkerArray
+
     from osf_interfaces import conversions as conv
-    from osf_interfaces.msg import SceneState
+    from osf_interfaces.msg import Observation, SceneState
+    from osf_viperx.vx300s import PusherKinematics, load_mount
 
     context, domain_id = ros_context
     node = rclpy.create_node("bridge_arm_test", context=context)
     bridge = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
-              "-p", "pusher:=vx300s", "-p", "mode:=continuous", "-p", "render_width:=32",
-              "-p", "render_height:=24", "-p", "settle_steps:=60", "-p", "control_rate:=100.0",
-              "-p", "publish_rate:=10.0", "-p", "objects:=['007_tuna_fish_can']"]
+              "-p", "pusher:=vx300s", "-p", "mode:=continuous", "-p", "render_width:=160",
+              "-p", "render_height:=120", "-p", "settle_steps:=60", "-p", "control_rate:=100.0",
+              "-p", "publish_rate:=2.0", "-p", "objects:=['007_tuna_fish_can']"]
     driver = [executable("osf_viperx", "viperx_driver"), "--ros-args",
               "-p", "sleep_on_shutdown:=false"]
-    truth = []
+    ingest = [executable("osf_perception", "camera_ingest"), "--ros-args",
+              "-p", f"calibration_file:={REPO / 'calib' / 'sim_default.yaml'}",
+              "-p", "mask_source:=background"]
+    truth, bodies, observations = [], [], []
     node.create_subscription(SceneState, "/sim/ground_truth", truth.append, 10)
+    node.create_subscription(MarkerArray, "/pusher/body", bodies.append, 10)
+    node.create_subscription(Observation, "/osf/observation", observations.append, 10)
+    kinematics = PusherKinematics(load_mount(REPO / "calib" / "vx300s_mount.yaml"))
     try:
-        with NodeProcess(bridge, domain_id) as bridge_proc, NodeProcess(driver, domain_id):
+        with NodeProcess(bridge, domain_id) as bridge_proc, NodeProcess(driver, domain_id), \
+                NodeProcess(ingest, domain_id) as ingest_proc:
             arm = Arm(node)
             arm.wait_ready(timeout=60)
             start = arm.tip().copy()
@@ -203,10 +215,17 @@ def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
             arm.spin_for(0.6)
             np.testing.assert_allclose(arm.tip()[:2] - start[:2], [0.12 * 50 / 240, 0.0],
                                        atol=0.004)
-            count = len(truth)
-            spin_until(node, lambda: len(truth) > count + 2, 10, "ground truth")
+            count, seen = len(truth), len(observations)
+            spin_until(node, lambda: len(truth) > count + 2 and len(observations) > seen + 1,
+                       10, "ground truth and observations")
             np.testing.assert_allclose(conv.scene_to_arrays(truth[-1]).pusher_position,
                                        arm.tip(), atol=0.003)
-            assert bridge_proc.proc.poll() is None
+            segments, radii = conv.markers_to_capsules(bodies[-1])
+            expected = kinematics.body(arm.joints)
+            np.testing.assert_allclose(segments, expected[0], atol=0.002)
+            np.testing.assert_allclose(radii, expected[1])
+            views = [conv.view_to_arrays(v) for v in observations[-1].views]
+            assert all(len(v.labels) <= 1 for v in views), [v.labels for v in views]
+            assert bridge_proc.proc.poll() is None and ingest_proc.proc.poll() is None
     finally:
         node.destroy_node()

@@ -8,8 +8,10 @@ from osf_interfaces.calibration_file import CalibrationFileError, load_robot_mou
 from osf_sim_bridge.arm_in_loop import SimulatedArm
 from osf_viperx.joint_trajectory import JointPath, TrajectoryError, TrajectoryFollower
 from osf_viperx.vx300s import (
+    BODY_RADII,
     HOME,
     JOINT_NAMES,
+    JOINT_POINTS,
     LOWER,
     SLEEP_POSE,
     UPPER,
@@ -42,6 +44,35 @@ def test_fk_agrees_with_pybullets_own_model_of_the_arm(kinematics):
             q = rng.uniform(LOWER, UPPER)
             sim.arm.reset(q)
             np.testing.assert_allclose(sim.tip(), kinematics.tip(q), atol=1e-6)
+
+
+def test_the_body_capsules_follow_pybullets_links(kinematics):
+    """What camera_ingest keeps out of background masks is where the simulated arm's links
+    are: each capsule starts at its link's frame in PyBullet's own forward kinematics, runs
+    along the link, and the chain ends at the end-effector."""
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(1)
+    with SimulatedArm(kinematics.table_from_base) as sim:
+        for _ in range(5):
+            q = rng.uniform(LOWER, UPPER)
+            sim.arm.reset(q)
+            segments, radii = kinematics.body(q)
+            assert segments.shape == (7, 2, 3) and np.array_equal(radii, BODY_RADII)
+            np.testing.assert_allclose(segments[0, 0], kinematics.table_from_base[:3, 3])
+            for link in range(6):
+                state = pb.getLinkState(sim.arm.body, link, computeForwardKinematics=1,
+                                        physicsClientId=sim.arm.client)
+                start, turn = np.array(state[4]), Rotation.from_quat(state[5])
+                np.testing.assert_allclose(segments[link + 1, 0], start, atol=1e-6)
+                # the link's own axis, in its frame, is where the segment points
+                along = turn.inv().apply(segments[link + 1, 1] - start)
+                home = np.vstack([JOINT_POINTS, HOME[:3, 3]])
+                np.testing.assert_allclose(along, home[link + 1] - home[link], atol=1e-6)
+            np.testing.assert_allclose(segments[1:-1, 1], segments[2:, 0], atol=1e-9)
+            end = kinematics.table_from_base @ forward_kinematics(q)
+            np.testing.assert_allclose(segments[-1, 1], end[:3, 3], atol=1e-9)
 
 
 def test_space_jacobian_matches_finite_differences():

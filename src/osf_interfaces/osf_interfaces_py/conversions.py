@@ -16,9 +16,11 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, PointStamped, Pose, TwistStamped, Vector3
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
 
 from osf_interfaces.arrays import (  # noqa: F401  (re-exported for nodes)
     TABLE_FRAME,
@@ -358,6 +360,51 @@ def array_to_pusher_state(position, stamp: Time | None = None) -> PointStamped:
         msg.header.stamp = stamp
     msg.point = _point(position)
     return msg
+
+
+def capsules_to_markers(segments, radii, stamp: Time | None = None,
+                        namespace: str = "body") -> MarkerArray:
+    """A robot's body as capsules, end points (K, 2, 3) and radii (K,) in the table frame, as
+    one CYLINDER marker each (RViz draws them; camera_ingest keeps them out of masks)."""
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    if len(radii) != len(segments) or not (np.all(np.isfinite(segments))
+                                           and np.all(np.isfinite(radii)) and np.all(radii > 0)):
+        raise ConversionError("a body is finite segments (K, 2, 3) with one positive radius "
+                              f"each, got {segments.shape} and radii {radii.tolist()}")
+    out = MarkerArray()
+    for k, ((a, b), r) in enumerate(zip(segments, radii, strict=True)):
+        m = Marker(ns=namespace, id=k, type=Marker.CYLINDER, action=Marker.ADD)
+        m.header.frame_id = TABLE_FRAME
+        if stamp is not None:
+            m.header.stamp = stamp
+        length = float(np.linalg.norm(b - a))
+        turn = Rotation.identity() if length < 1e-9 else Rotation.align_vectors(
+            [(b - a) / length], [[0.0, 0.0, 1.0]])[0]
+        m.pose = array_to_pose(np.r_[(a + b) / 2, turn.as_quat()], "a body segment")
+        m.scale = _vector3([2 * r, 2 * r, length])
+        m.color.r = m.color.g = m.color.b = 0.5
+        m.color.a = 0.6
+        out.markers.append(m)
+    return out
+
+
+def markers_to_capsules(msg: MarkerArray) -> tuple[np.ndarray, np.ndarray]:
+    """Capsules (end points (K, 2, 3), radii (K,)) from CYLINDER markers in the table frame."""
+    segments, radii = [], []
+    for m in msg.markers:
+        _check_frame(m.header, "a body marker")
+        if m.type != Marker.CYLINDER:
+            raise ConversionError(f"body markers must be CYLINDERs (type {Marker.CYLINDER}), "
+                                  f"marker {m.ns}/{m.id} is of type {m.type}")
+        pose = pose_to_array(m.pose, f"body marker {m.ns}/{m.id}")
+        scale = np.array([m.scale.x, m.scale.y, m.scale.z], dtype=np.float64)
+        if not (np.all(np.isfinite(scale)) and np.all(scale >= 0)):
+            raise ConversionError(f"body marker {m.ns}/{m.id} has scale {scale.tolist()}")
+        half = Rotation.from_quat(pose[3:]).apply([0.0, 0.0, scale[2] / 2])
+        segments.append([pose[:3] - half, pose[:3] + half])
+        radii.append(max(scale[0], scale[1]) / 2)
+    return np.array(segments, dtype=np.float64).reshape(-1, 2, 3), np.array(radii)
 
 
 # --- the light ----------------------------------------------------------------------------------

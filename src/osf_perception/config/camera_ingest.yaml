@@ -12,6 +12,7 @@
                               # latched /cameras/<cam>/background (the pybullet bridge's)
     pusher_radius: 0.015      # background: the pusher (about /pusher/state) kept out, m
     pusher_length: 0.12
+    body_margin: 0.01         # background: added to the arm's capsules on /pusher/body, m
     width: 128                # estimation resolution (appendix section 3)
     height: 128
     stamp_tolerance: 0.05     # s

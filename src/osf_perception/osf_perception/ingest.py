@@ -87,26 +87,52 @@ def _filled(blob: np.ndarray) -> np.ndarray:
     return (outside[1:-1, 1:-1] != 2)
 
 
+def _hulls(camera: CameraArrays, width: int, height: int, clouds) -> np.ndarray:
+    """(height, width) bool: the union of the projected convex hulls of table-frame point
+    ``clouds`` (each (M, 3)); a cloud reaching behind the camera is left out."""
+    intr = scale_intrinsics(camera.intrinsics, width, height)
+    camera_from_table = np.linalg.inv(pose_to_matrix(camera.table_from_camera))
+    rvec, _ = cv2.Rodrigues(camera_from_table[:3, :3])
+    out = np.zeros((height, width), np.uint8)
+    for points in clouds:
+        if np.any(points @ camera_from_table[2, :3] + camera_from_table[2, 3] <= 1e-3):
+            continue
+        pixels, _ = cv2.projectPoints(points, rvec, camera_from_table[:3, 3], intr.k, intr.d)
+        hull = cv2.convexHull(np.round(pixels.reshape(-1, 2)).astype(np.int32))
+        cv2.fillConvexPoly(out, hull, 1)
+    return out.astype(bool)
+
+
 def pusher_silhouette(camera: CameraArrays, width: int, height: int, tip: np.ndarray,
                       radius: float, length: float) -> np.ndarray:
     """(height, width) bool: where an upright cylinder of ``radius`` and ``length`` standing
     on the table-frame point ``tip`` (the pusher, at its reported position) shows in a frame
     of that size from ``camera``; all False when it lies behind the camera."""
-    intr = scale_intrinsics(camera.intrinsics, width, height)
     angles = np.linspace(0.0, 2 * np.pi, 24, endpoint=False)
     ring = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1) * radius
     tip = np.asarray(tip, dtype=np.float64).reshape(3)
-    points = np.concatenate([tip + ring, tip + ring + [0.0, 0.0, length]])
-    camera_from_table = np.linalg.inv(pose_to_matrix(camera.table_from_camera))
-    in_camera = points @ camera_from_table[:3, :3].T + camera_from_table[:3, 3]
-    out = np.zeros((height, width), np.uint8)
-    if np.any(in_camera[:, 2] <= 1e-3):
-        return out.astype(bool)
-    rvec, _ = cv2.Rodrigues(camera_from_table[:3, :3])
-    pixels, _ = cv2.projectPoints(points, rvec, camera_from_table[:3, 3], intr.k, intr.d)
-    hull = cv2.convexHull(np.round(pixels.reshape(-1, 2)).astype(np.int32))
-    cv2.fillConvexPoly(out, hull, 1)
-    return out.astype(bool)
+    return _hulls(camera, width, height,
+                  [np.concatenate([tip + ring, tip + ring + [0.0, 0.0, length]])])
+
+
+# A capsule's outline is the hull of its two end spheres' outlines. Each sphere is sampled in
+# 26 directions (the cube's faces, edges and corners), whose hull seen from any side reaches at
+# least 0.886 of the radius: at 1 / 0.88 of it, the samples' hull covers the sphere.
+_SPHERE = np.array([(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)
+                    if (x, y, z) != (0, 0, 0)], dtype=np.float64)
+_SPHERE /= 0.88 * np.linalg.norm(_SPHERE, axis=1, keepdims=True)
+
+
+def capsule_silhouette(camera: CameraArrays, width: int, height: int, segments,
+                       radii) -> np.ndarray:
+    """(height, width) bool: where capsules (table-frame end points (K, 2, 3), radii (K,)),
+    a robot arm's body, show in a frame of that size from ``camera`` (a little more: up to
+    14 % of a radius); a capsule reaching behind the camera is left out."""
+    segments = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 3)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    clouds = [(ends[:, None, :] + r * _SPHERE[None]).reshape(-1, 3)
+              for ends, r in zip(segments, radii, strict=True)]
+    return _hulls(camera, width, height, clouds)
 
 
 def load_backgrounds(folder: str | Path, cameras: list[str]) -> dict[str, np.ndarray]:

@@ -14,6 +14,8 @@ import pybullet as pb
 from scipy.spatial.transform import Rotation
 
 from osf_viperx.vx300s import (
+    BASE_HEIGHT,
+    BODY_RADII,
     HOME,
     JOINT_POINTS,
     LOWER,
@@ -23,7 +25,6 @@ from osf_viperx.vx300s import (
     PusherTool,
 )
 
-LINK_RADIUS = 0.03      # m, capsule radius of the arm's links
 LINK_MASS = 0.6         # kg per moving link
 MOTOR_FORCE = 200.0     # N m; strong enough that pushing objects barely deflects the arm
 POSITION_GAIN = 0.6
@@ -63,7 +64,7 @@ class SimArm:
         # PyBullet's forward kinematics is the product of exponentials of the same screws.
         ends = [points[1] - points[0], points[2] - points[1], points[3] - points[2],
                 points[4] - points[3], points[5] - points[4], HOME[:3, 3] - points[5]]
-        shapes = [_segment_shape(c, [0, 0, 0], e, LINK_RADIUS if i < 4 else 0.02, grey)
+        shapes = [_segment_shape(c, [0, 0, 0], e, BODY_RADII[i + 1], grey)
                   for i, e in enumerate(ends)]
         offset = np.asarray(self.tool.offset, dtype=float)
         shapes.append(_segment_shape(c, [0, 0, 0], offset, pusher_radius, dark))
@@ -71,12 +72,13 @@ class SimArm:
         parents = np.vstack([np.zeros(3), points])
         positions = [points[i] - parents[i] for i in range(6)]
         positions += [HOME[:3, 3] - points[5], offset]
-        base_col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=0.05, height=0.07,
-                                           collisionFramePosition=[0, 0, 0.035],
-                                           physicsClientId=c)
-        base_vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=0.05, length=0.07,
-                                        visualFramePosition=[0, 0, 0.035], rgbaColor=grey,
-                                        physicsClientId=c)
+        base = {"radius": BODY_RADII[0], "physicsClientId": c}
+        base_col = pb.createCollisionShape(pb.GEOM_CYLINDER, height=BASE_HEIGHT,
+                                           collisionFramePosition=[0, 0, BASE_HEIGHT / 2],
+                                           **base)
+        base_vis = pb.createVisualShape(pb.GEOM_CYLINDER, length=BASE_HEIGHT,
+                                        visualFramePosition=[0, 0, BASE_HEIGHT / 2],
+                                        rgbaColor=grey, **base)
         n = len(shapes)
         self.body = pb.createMultiBody(
             baseMass=0.0, baseCollisionShapeIndex=base_col, baseVisualShapeIndex=base_vis,

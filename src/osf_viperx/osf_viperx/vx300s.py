@@ -49,6 +49,12 @@ JOINT_POINTS = np.array([
     [0.45, 0.0, 0.42705],  # wrist rotate along x; placed between the wrist and the tool
 ])
 
+# The arm's body as capsules: the base column, then one per link from its joint to the next
+# joint (the last to the end-effector frame). The simulated arm is built of these shapes, and
+# camera_ingest keeps them out of background masks (``PusherKinematics.body``).
+BASE_HEIGHT = 0.07
+BODY_RADII = np.array([0.05, 0.03, 0.03, 0.03, 0.03, 0.02, 0.02])
+
 DOWN = np.array([0.0, 0.0, -1.0])
 
 
@@ -82,6 +88,18 @@ def forward_kinematics(q) -> np.ndarray:
     for E in screw_exps(q):
         T = T @ E
     return T @ HOME
+
+
+def body_segments(q) -> np.ndarray:
+    """(7, 2, 3) base-frame end points of the body's capsules (``BODY_RADII``) at joint
+    positions ``q``: each link moves with its own joint and those before it."""
+    ends = np.vstack([JOINT_POINTS, HOME[:3, 3]])
+    segments = [np.array([[0.0, 0.0, 0.0], [0.0, 0.0, BASE_HEIGHT]])]
+    T = np.eye(4)
+    for i, E in enumerate(screw_exps(q)):
+        T = T @ E
+        segments.append(ends[i:i + 2] @ T[:3, :3].T + T[:3, 3])
+    return np.stack(segments)
 
 
 def space_jacobian(q) -> tuple[np.ndarray, np.ndarray]:
@@ -173,6 +191,12 @@ class PusherKinematics:
         """Table-frame tip position and the pusher's unit axis (toward the tip)."""
         T = self.table_from_base @ forward_kinematics(q)
         return T[:3, :3] @ self._offset + T[:3, 3], T[:3, :3] @ self._axis
+
+    def body(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """The arm's body at ``q`` as table-frame capsules: end points (7, 2, 3) and radii
+        (7,); the pusher itself is not part of it."""
+        T = self.table_from_base
+        return body_segments(q) @ T[:3, :3].T + T[:3, 3], BODY_RADII.copy()
 
     def tilt(self, q) -> float:
         """Angle between the pusher and the table's vertical, radians."""

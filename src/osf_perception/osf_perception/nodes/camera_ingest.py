@@ -6,7 +6,8 @@ its intrinsics scaled to match, gets its mask (from a mask topic, or by backgrou
 against an empty-table capture) and its table-from-camera pose from the calibration, and views
 are bundled by stamp. Empty-table captures come from ``background_dir`` or, left empty, from
 ``/cameras/<cam>/background`` (latched; the pybullet bridge publishes them); the pusher, where
-``/pusher/state`` puts it, is kept out of background masks, so it never becomes an object.
+``/pusher/state`` puts it, and the arm's body, as ``/pusher/body`` gives its capsules (the
+ViperX driver's), are kept out of background masks, so they never become objects.
 With ``mask_frames: first`` masks go out only until the estimator's first /osf/scene (the
 appendix's masks in the first frame; it then tracks by appearance).
 A camera missing past the timeout is reported; the observation goes out without it only if
@@ -23,6 +24,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
+from visualization_msgs.msg import MarkerArray
 
 from osf_common.nodes.parameters import declare_settings
 from osf_common.nodes.runner import run_node
@@ -35,6 +37,7 @@ from osf_perception.ingest import (
     IngestError,
     ViewBundler,
     background_mask,
+    capsule_silhouette,
     load_backgrounds,
     pusher_silhouette,
     resize_view,
@@ -58,6 +61,7 @@ class IngestSettings:
     background_dir: str = ""        # empty: /cameras/<cam>/background
     pusher_radius: float = 0.015    # the pusher kept out of background masks (with a margin)
     pusher_length: float = 0.12
+    body_margin: float = 0.01       # added to the radii of the arm's body on /pusher/body
     width: int = 128                # the appendix's estimation resolution
     height: int = 128
     stamp_tolerance: float = 0.05
@@ -76,9 +80,9 @@ class IngestSettings:
                              f"{self.mask_frames!r}")
         if self.source == "opencv" and len(self.opencv_sources) != len(self.cameras):
             raise ValueError("opencv_sources needs one entry (device, video or folder) per camera")
-        if not (self.pusher_radius >= 0 and self.pusher_length >= 0):
-            raise ValueError("pusher_radius and pusher_length must be >= 0 (0: the pusher is "
-                             "not kept out of background masks)")
+        if not (self.pusher_radius >= 0 and self.pusher_length >= 0 and self.body_margin >= 0):
+            raise ValueError("pusher_radius, pusher_length and body_margin must be >= 0 (a zero "
+                             "radius: the pusher is not kept out of background masks)")
         if self.width < 8 or self.height < 8:
             raise ValueError(
                 f"estimation size must be at least 8x8, got {self.width}x{self.height}")
@@ -99,6 +103,8 @@ PARAMETERS = {
     "pusher_radius": "background masks: radius of the cylinder about /pusher/state kept out of "
                      "them (the pusher and a margin), m; 0 = none",
     "pusher_length": "background masks: height of that cylinder above the pusher's tip, m",
+    "body_margin": "background masks: margin added to the capsules of the arm's body on "
+                   "/pusher/body (the ViperX driver's), which are kept out of them, m",
     "width": "estimation image width, px",
     "height": "estimation image height, px",
     "stamp_tolerance": "views within this many seconds of each other are one observation",
@@ -143,6 +149,7 @@ class CameraIngest(Node):
         self.mask_labels: dict[str, dict[tuple[int, int], list[str]]] = {c: {} for c in s.cameras}
         self.backgrounds: dict[str, np.ndarray] = {}
         self.pusher: dict[tuple[int, int], np.ndarray] = {}
+        self.body: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._estimated = False     # mask_frames first: a scene came, masks are no more sent
         if s.mask_frames == "first":
             self.create_subscription(SceneState, "/osf/scene", self._on_scene, 2)
@@ -158,6 +165,7 @@ class CameraIngest(Node):
             else:
                 subscribe_backgrounds(self, s.cameras, self.backgrounds)
             self.create_subscription(PointStamped, "/pusher/state", self._on_pusher, 10)
+            self.create_subscription(MarkerArray, "/pusher/body", self._on_body, 10)
 
     # --- calibration -----------------------------------------------------------------------
     def _set_calibration(self, cameras: list[conv.CameraArrays], where: str) -> None:
@@ -201,16 +209,26 @@ class CameraIngest(Node):
             return
         self._keep(self.pusher, (msg.header.stamp.sec, msg.header.stamp.nanosec), tip, 50)
 
-    def _pusher_at(self, key) -> np.ndarray | None:
-        """The pusher at a frame's stamp: the state of that stamp (lock-step publishes them
-        together), else the nearest in time (a continuous rig's)."""
-        if key in self.pusher:
-            return self.pusher[key]
-        if not self.pusher:
+    def _on_body(self, msg: MarkerArray) -> None:
+        try:
+            body = conv.markers_to_capsules(msg)
+        except conv.ConversionError as err:
+            self.get_logger().warning(f"arm body refused: {err}", throttle_duration_sec=5.0)
+            return
+        if msg.markers:
+            stamp = msg.markers[0].header.stamp
+            self._keep(self.body, (stamp.sec, stamp.nanosec), body, 50)
+
+    @staticmethod
+    def _at(store: dict, key):
+        """A store's entry at a frame's stamp: that stamp's (lock-step publishes them
+        together), else the nearest in time (a continuous rig's); None if empty."""
+        if key in store:
+            return store[key]
+        if not store:
             return None
         t = key[0] + key[1] * 1e-9
-        nearest = min(self.pusher, key=lambda k: abs(k[0] + k[1] * 1e-9 - t))
-        return self.pusher[nearest]
+        return store[min(store, key=lambda k: abs(k[0] + k[1] * 1e-9 - t))]
 
     def _mask_callback(self, cam: str):
         def callback(msg: Image) -> None:
@@ -287,6 +305,19 @@ class CameraIngest(Node):
         self.pub.publish(msg)
         self.step += 1
 
+    def _robot(self, calib, rgb: np.ndarray, key) -> np.ndarray:
+        """Pixels kept out of a background mask: the pusher and the arm's body, where they
+        were at the frame's stamp."""
+        s, (h, w) = self.settings, rgb.shape[:2]
+        out = np.zeros((h, w), bool)
+        tip = self._at(self.pusher, key)
+        if tip is not None and s.pusher_radius > 0:
+            out |= pusher_silhouette(calib, w, h, tip, s.pusher_radius, s.pusher_length)
+        body = self._at(self.body, key)
+        if body is not None:
+            out |= capsule_silhouette(calib, w, h, body[0], body[1] + s.body_margin)
+        return out
+
     def _view(self, cam: str, rgb: np.ndarray, key, header: Header):
         s, calib = self.settings, self.calibration[cam]
         mask, labels = None, []
@@ -302,11 +333,8 @@ class CameraIngest(Node):
             if cam not in self.backgrounds:
                 raise IngestError(f"no empty-table capture for {cam} yet (background_dir or "
                                   f"/cameras/{cam}/background)")
-            exclude, tip = None, self._pusher_at(key)
-            if tip is not None and np.all(np.isfinite(tip)) and s.pusher_radius > 0:
-                h, w = rgb.shape[:2]
-                exclude = pusher_silhouette(calib, w, h, tip, s.pusher_radius, s.pusher_length)
-            mask = background_mask(rgb, self.backgrounds[cam], exclude=exclude)
+            mask = background_mask(rgb, self.backgrounds[cam], exclude=self._robot(calib, rgb,
+                                                                                   key))
             labels = [f"object_{i}" for i in range(1, int(mask.max()) + 1)]
         small, small_mask, intr = resize_view(rgb, mask, calib.intrinsics, s.width, s.height)
         view = conv.ViewArrays(cam, small, small_mask, labels, intr, calib.table_from_camera)

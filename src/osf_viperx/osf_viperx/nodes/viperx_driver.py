@@ -1,7 +1,9 @@
 """viperx_driver: /pusher/cmd_vel in, joint trajectories to the vx300s's arm_controller out.
 
 The real-world twin of the pybullet bridge: the same /pusher/cmd_vel in and /pusher/state out
-(the tip, by forward kinematics of /<robot>/joint_states). On the first joint state it moves the
+(the tip, by forward kinematics of /<robot>/joint_states), and /pusher/body: the arm's links as
+capsules (visualization_msgs markers, for RViz and for camera_ingest, which keeps them out of
+background masks). On the first joint state it moves the
 arm slowly to the sleep pose and on to the ready pose, then takes commands; on shut-down it
 parks the arm in the sleep pose and exits when the move should be done: from anywhere in the
 default workspace that move takes at most 5.8 s at the default transit_speed, and the wait is
@@ -22,6 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from osf_common.nodes.parameters import declare_settings
 from osf_common.nodes.runner import run_node
@@ -105,6 +108,7 @@ class ViperXDriver(Node):
             JointTrajectory, s.trajectory_topic or f"/{robot}/arm_controller/joint_trajectory",
             10)
         self.state_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
+        self.body_pub = self.create_publisher(MarkerArray, "/pusher/body", 10)
         self.create_subscription(JointState, s.joint_states_topic or f"/{robot}/joint_states",
                                  self._on_joint_state, 10)
         self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
@@ -146,8 +150,10 @@ class ViperXDriver(Node):
         if not self._started and self.settings.start_on_launch:
             self._started = True
             self._try(lambda: self.driver.start(now), "start-up move")
-        self.state_pub.publish(conv.array_to_pusher_state(self.driver.tip(),
-                                                          self.get_clock().now().to_msg()))
+        stamp = self.get_clock().now().to_msg()
+        self.state_pub.publish(conv.array_to_pusher_state(self.driver.tip(), stamp))
+        self.body_pub.publish(conv.capsules_to_markers(*self.driver.kin.body(q), stamp,
+                                                       "vx300s"))
 
     def _on_command(self, msg: TwistStamped) -> None:
         try:
