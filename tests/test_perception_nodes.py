@@ -189,10 +189,9 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
     used = [step for step in scenes if f"observation {step}: estimated from the pose prior "
             "(125 x 15)" in log]
     assert len(used) == 1, log
-    # Within half the prior's 3 cm here (quick models at 128 px: the scene's own estimate is
-    # held to 3 cm above); the appendix's 1 cm from such a prior is test_tracker's.
+    # Within a third of the prior's 3 cm (the acceptance's 1 cm), on the quick models at 128 px.
     errors = position_errors(scenes[used[0]], latest.msgs["/sim/ground_truth"])
-    assert max(errors.values()) < 0.015, errors
+    assert max(errors.values()) < 0.01, errors
 
 
 def test_estimator_without_a_model_file_stops_with_a_reason(ros_context, tmp_path):

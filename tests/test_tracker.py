@@ -110,10 +110,11 @@ def test_a_warm_start_tracks_without_the_initial_search(models, rig):
 
 def test_a_detectors_prior_starts_the_estimate_once(models, rig):
     """Each object 3 cm off (in its own direction) and 20 degrees off in yaw, as a detector's
-    poses might be: the appendix's 125 x 15 at sigma 0.05 alone (no refinement) brings every
-    object within 1 cm, in place of the initial search; the next update tracks as usual."""
+    poses might be: the appendix's 125 x 15 at sigma 0.05 then the refinement, each object's
+    result against the initial search's from its masks alone (refined too), brings every
+    object within 1 cm; the next update tracks as usual."""
     _, observe = rig
-    tracker = Tracker(models, replace(SETTINGS, refine=None))
+    tracker = Tracker(models, SETTINGS)
     views, truth = observe(35)
     rng = np.random.default_rng(35)
     prior = truth.copy()
@@ -124,7 +125,10 @@ def test_a_detectors_prior_starts_the_estimate_once(models, rig):
                         * Rotation.from_quat(truth[k, 3:])).as_quat()
     tracker.set_prior(prior)
     result = tracker.update(views)
-    assert result.renders == REAL_FROM_PRIOR.iterations * REAL_FROM_PRIOR.population + 2
+    both = (REAL_FROM_PRIOR.iterations * REAL_FROM_PRIOR.population
+            + SETTINGS.initial.iterations * SETTINGS.initial.population)
+    # both searches ran, then a refinement each (under 1000 renders apiece), nothing more
+    assert both <= result.renders < both + 2000
     assert errors(result.poses, truth).max() < 0.01, errors(result.poses, truth)
     assert tracker.state.from_prior == 1 and tracker.state.prior is None
     tracked = tracker.update(views)

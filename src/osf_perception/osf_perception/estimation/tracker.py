@@ -20,7 +20,8 @@ scene; the initial search then runs again on the same observation. A restarted e
 be warm-started from its last published poses (``warm_start``) and so skip the initial search.
 A detector's poses (``set_prior``) start the next estimate instead, as the appendix's real
 images start from PoseCNN's (section 7: 125 iterations x 15 at sigma 0.05, IoU), then the
-refinement.
+refinement. That 7N-D search often tilts an object, so with masks each object's result
+competes with the estimate from its masks alone.
 
 Masks without names (no view's labels name a configured object: background subtraction's
 ``object_k``) are labelled by object before any search: by ``identify`` where the estimate
@@ -336,11 +337,19 @@ class Tracker:
 
     def _initial(self, obs: ObservedViews, prior: np.ndarray | None = None) -> PoseEstimate:
         """The initial search, or the prior search from a detector's ``prior``; then the
-        refinement."""
+        refinement. The appendix's 7N-D prior search often tilts an object (20-94 degrees in
+        four of the estimation benchmark's scenes, which the refinement does not right), so
+        with masks each object's refined result competes with the refined search from its
+        masks alone, and the better match wins."""
         s = self.settings
-        result = estimate_poses(self.models, obs, s.initial if prior is None else s.prior,
-                                prior, seed=s.seed)
-        if prior is None and self._found is not None:
+        if prior is not None:
+            searched = self._refined(estimate_poses(self.models, obs, s.prior, prior,
+                                                    seed=s.seed), obs)
+            if obs.labels is None:
+                return searched
+            return self._better_of(searched, self._initial(obs), obs)
+        result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
+        if self._found is not None:
             # A blob split between touching objects by the rendered label map can leave one
             # object's masks that triangulate far off (a potted meat can 17 cm away and 9 cm
             # up in one benchmark scene, identified within 1 cm): an object searched further
@@ -353,9 +362,23 @@ class Tracker:
             if far.any():
                 better = self._better_per_object(result.poses, found, obs)
                 result = replace(result, poses=np.where(far[:, None], better, result.poses))
+        return self._refined(result, obs)
+
+    def _refined(self, result: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
+        s = self.settings
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
             result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
         return result
+
+    def _better_of(self, a: PoseEstimate, b: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
+        """Per object, its pose in estimate ``a`` or ``b``, whichever matches its masks better;
+        one estimate of both searches' time and renders."""
+        losses = object_losses(self.models, np.stack([a.poses, b.poses]), obs)
+        pick = losses[1] < losses[0]
+        return PoseEstimate(np.where(pick[:, None], b.poses, a.poses),
+                            float(np.where(pick, losses[1], losses[0]).sum()),
+                            a.seconds + b.seconds, a.renders + b.renders + 2,
+                            a.history + b.history)
 
     def _search_anew(self, obs: ObservedViews, prior: np.ndarray | None = None
                      ) -> PoseEstimate:
