@@ -51,8 +51,10 @@ if ! stamp_ok requirements "$REQ_HASH"; then
   say "installing pinned dependencies from requirements.txt (a few minutes the first time)"
   mkdir -p log
   PIP_LOG="$ROOT/log/pip-install.log"
-  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check -r requirements.txt \
-      >"$PIP_LOG" 2>&1; then
+  # --no-compile: pip would byte-compile all ~9000 modules (torch, sympy, ...); Python compiles
+  # the ones a run imports, once, on first import.
+  if ! "$VENV/bin/python" -m pip install --disable-pip-version-check --no-compile \
+      -r requirements.txt >"$PIP_LOG" 2>&1; then
     if grep -qiE 'connection|timed out|temporary failure|name resolution|unreachable' "$PIP_LOG"; then
       die "the package registry is unreachable (see $PIP_LOG). Check the network or the pip \
 index settings (pip config list), then run 'make setup' again."
