@@ -142,8 +142,12 @@ def test_bad_input_is_refused_the_node_lives_and_stop_latches(arm_rig):
     np.testing.assert_allclose(arm.tip()[:2] - start[:2], [0.1 * 50 / 240, 0.0], atol=0.003)
 
     for _ in range(6):  # toward -y past the workspace edge at -0.2: clipped there
+        before = arm.tip()[1]
         arm.push(0.0, -0.4)
-        arm.spin_for(0.25)
+        # each action (8.3 cm) done before the next is sent, on a loaded machine too
+        spin_until(node, lambda b=before: arm.tip()[1] < max(b - 0.075, -0.198), 10,
+                   "an action toward -y")
+        arm.spin_for(0.05)
     arm.spin_for(0.2)
     ys = np.array([p[1] for _, p in arm.states])
     assert ys.min() > -0.201 and arm.tip()[1] == pytest.approx(-0.2, abs=0.002)

@@ -11,6 +11,7 @@
     horizon: 0.2              # s, continuous mode
     waypoint_dt: 0.02         # s
     control_rate: 50.0        # Hz
+    body_rate: 10.0           # Hz, /pusher/body (the arm's links, for background masks)
     max_speed: 0.5            # m/s, faster commands are refused
     max_joint_speed: 2.5      # rad/s (the vx300s allows pi)
     workspace: [-0.2, 0.2, -0.2, 0.2]    # m, tip box in the table frame

@@ -52,13 +52,15 @@ class DriverNodeSettings:
     start_on_launch: bool = True
     sleep_on_shutdown: bool = True
     park_timeout: float = 10.0      # s; the longest wait for the park on shut-down
+    body_rate: float = 10.0         # Hz of /pusher/body (2.4 ms a message)
     tool_offset: tuple[float, float, float] = PusherTool().offset
 
     def __post_init__(self):
         if not self.control_rate > 0:
             raise ValueError(f"control_rate must be positive, got {self.control_rate}")
-        if not self.park_timeout >= 0:
-            raise ValueError(f"park_timeout must be >= 0, got {self.park_timeout}")
+        if not (self.park_timeout >= 0 and self.body_rate > 0):
+            raise ValueError(f"park_timeout must be >= 0 and body_rate > 0, got "
+                             f"{self.park_timeout} and {self.body_rate}")
 
 
 NODE_PARAMETERS = {
@@ -73,6 +75,8 @@ NODE_PARAMETERS = {
                     "(the trajectory was sent; the controller finishes it)",
     "tool_offset": "pusher tip in the end-effector frame, m (the pusher runs along the "
                    "end-effector's x axis)",
+    "body_rate": "Hz at most of /pusher/body, the arm's links as capsules (each message costs "
+                 "about 2.4 ms; at every 100 Hz joint state they delayed commands under load)",
 }
 DRIVER_PARAMETERS = {
     "mode": "action: each command is one action of action_duration, then hold; continuous: "
@@ -117,6 +121,7 @@ class ViperXDriver(Node):
         self.create_service(Trigger, "~/sleep", self._on_sleep)
         self.create_timer(1.0 / s.control_rate, self._on_tick)
         self._started = False
+        self._body_sent = -float("inf")
         self.get_logger().info(
             f"{config.mode} driver for {robot} (mount {s.mount_file}), workspace "
             f"{config.workspace}, waiting for joint states")
@@ -152,8 +157,10 @@ class ViperXDriver(Node):
             self._try(lambda: self.driver.start(now), "start-up move")
         stamp = self.get_clock().now().to_msg()
         self.state_pub.publish(conv.array_to_pusher_state(self.driver.tip(), stamp))
-        self.body_pub.publish(conv.capsules_to_markers(*self.driver.kin.body(q), stamp,
-                                                       "vx300s"))
+        if now - self._body_sent >= 1.0 / self.settings.body_rate:
+            self._body_sent = now
+            self.body_pub.publish(conv.capsules_to_markers(*self.driver.kin.body(q), stamp,
+                                                           "vx300s"))
 
     def _on_command(self, msg: TwistStamped) -> None:
         try:
