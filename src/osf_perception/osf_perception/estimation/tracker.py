@@ -247,12 +247,19 @@ class Tracker:
         moved[known, :3] += motion[known]
         return self._better_per_object(last, moved, obs)
 
+    def _pick(self, poses: np.ndarray, other: np.ndarray,
+              obs: ObservedViews) -> tuple[np.ndarray, np.ndarray]:
+        """Per object, whether its pose in ``other`` (N, 7) matches its masks better than the
+        one in ``poses``, and both scenes' per-object losses (2, N) (two scenes rendered)."""
+        losses = object_losses(self.models, np.stack([poses, other]), obs)
+        return losses[1] < losses[0], losses
+
     def _better_per_object(self, poses: np.ndarray, other: np.ndarray,
                            obs: ObservedViews) -> np.ndarray:
-        """Per object, its pose in ``poses`` or in ``other`` (N, 7), whichever matches its
-        masks better (two scenes rendered)."""
-        losses = object_losses(self.models, np.stack([poses, other]), obs)
-        return np.where((losses[1] < losses[0])[:, None], other, poses)
+        """Per object, its pose in ``poses`` or in ``other``, whichever matches its masks
+        better."""
+        pick, _ = self._pick(poses, other, obs)
+        return np.where(pick[:, None], other, poses)
 
     @property
     def light_due(self) -> bool:
@@ -373,8 +380,7 @@ class Tracker:
     def _better_of(self, a: PoseEstimate, b: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
         """Per object, its pose in estimate ``a`` or ``b``, whichever matches its masks better;
         one estimate of both searches' time and renders."""
-        losses = object_losses(self.models, np.stack([a.poses, b.poses]), obs)
-        pick = losses[1] < losses[0]
+        pick, losses = self._pick(a.poses, b.poses, obs)
         return PoseEstimate(np.where(pick[:, None], b.poses, a.poses),
                             float(np.where(pick, losses[1], losses[0]).sum()),
                             a.seconds + b.seconds, a.renders + b.renders + 2,
