@@ -160,7 +160,7 @@ class ViperXDriver(Node):
         if now - self._body_sent >= 1.0 / self.settings.body_rate:
             self._body_sent = now
             self.body_pub.publish(conv.capsules_to_markers(*self.driver.kin.body(q), stamp,
-                                                           "vx300s"))
+                                                           self.settings.robot_name))
 
     def _on_command(self, msg: TwistStamped) -> None:
         try:
