@@ -81,6 +81,13 @@ class NodeProcess:
         self._log.seek(0)
         return self._log.read()
 
+    def so_far(self) -> str:
+        """What the running process has printed yet. pread, not seek: the child writes
+        through the same open file, and a seek here would move where it writes."""
+        assert self.proc is not None
+        fd = self._log.fileno()
+        return os.pread(fd, os.fstat(fd).st_size, 0).decode(errors="replace")
+
     def stop(self, timeout: float = 10.0) -> int:
         assert self.proc is not None
         if self.proc.poll() is None:

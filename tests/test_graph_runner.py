@@ -94,21 +94,29 @@ def test_bad_overrides_are_refused(tmp_path):
 
 
 def test_nodes_run_with_their_logs_and_a_dead_required_node_stops_the_graph(tmp_path):
+    """A node that is not required may end and the graph goes on; the end of a required one
+    (here killed, as a crash would) stops it. Each step waits on the logs, not on the clock:
+    a node stopped while it still imports has written nothing."""
     path = write_graph(tmp_path, {
         "good": calibrator(),
-        "bad": calibrator(parameters={"route": "teleport"}),   # refused at start: exit 2
+        "bad": calibrator(parameters={"route": "teleport"}, required=False),  # exit 2 at start
     })
-    launcher = Launcher(GraphFile.load(path), tmp_path / "logs",
+    logs = tmp_path / "logs"
+    launcher = Launcher(GraphFile.load(path), logs,
                         env={"ROS_DOMAIN_ID": str(next_domain_id())}).start()
     try:
-        with pytest.raises(GraphStopped, match="required node bad ended with exit code 2; "
-                                                "its log: .*bad.log"):
-            wait_for(lambda: False, 60, "the bad node's end", launcher)
+        wait_for(lambda: "no calibration published yet" in (logs / "good.log").read_text()
+                 and launcher.dead() == ["bad"], 90, "the good node to spin, the bad to end",
+                 launcher)
+        assert launcher.poll() == []   # the bad node's end does not stop the graph
+        os.kill(launcher.pid("good"), signal.SIGKILL)
+        with pytest.raises(GraphStopped, match="required node good ended with exit code -9; "
+                                                "its log: .*good.log"):
+            wait_for(lambda: False, 30, "the good node's end", launcher)
     finally:
         codes = launcher.stop()
-    assert codes["bad"] == 2 and codes["good"] == 0
-    assert "route must be one of" in (tmp_path / "logs" / "bad.log").read_text()
-    assert "no calibration published yet" in (tmp_path / "logs" / "good.log").read_text()
+    assert codes == {"good": -9, "bad": 2}
+    assert "route must be one of" in (logs / "bad.log").read_text()
 
 
 def test_a_respawned_node_is_started_again(tmp_path):

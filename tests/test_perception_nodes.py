@@ -169,6 +169,9 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
                 truth, names=NAMES[:2], poses=prior[:2], bbox_min=truth.bbox_min[:2],
                 bbox_max=truth.bbox_max[:2], confidence=truth.confidence[:2])))
             prior_pub.publish(conv.arrays_to_scene(replace(truth, poses=prior)))
+            # The executor takes one message per subscription a turn: an observation sent
+            # now could be estimated before the good prior is read. Wait for the node's word.
+            spin_until(node, lambda: "pose prior received" in e.so_far(), 30.0, "the prior")
             scenes = {}
             for step in (1001, 1002):
                 observation.step = step
@@ -184,11 +187,10 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
         log = e.output()
     assert "observation 0: the observation holds no usable views" in log, log
     assert "ignoring the pose prior: it has no pose for 010_potted_meat_can" in log, log
-    # The prior is taken by the first observation after it arrives (1001, or 1002 were it
-    # late), and only by that one.
+    # The prior is taken by the first observation after it arrives, and only by that one.
     used = [step for step in scenes if f"observation {step}: estimated from the pose prior "
             "(125 x 15)" in log]
-    assert len(used) == 1, log
+    assert used == [1001], log
     # Within a third of the prior's 3 cm (the acceptance's 1 cm), on the quick models at 128 px.
     errors = position_errors(scenes[used[0]], latest.msgs["/sim/ground_truth"])
     assert max(errors.values()) < 0.01, errors
