@@ -9,7 +9,10 @@ reset to a given arrangement, 50 actions, the error measured on the simulator's 
 - ``ground_truth``: ``graphs/sim_ground_truth.yaml``, the same trials, the peer of this run;
 - ``open_loop``: the perception graph, the planner planning once from the initial estimate;
 - ``objects_2``, ``objects_4``: the perception graph with 2 and 4 objects (400 samples, the
-  appendix), 10 trials each.
+  appendix), 10 trials each;
+- ``other_objects``, ``other_objects_ground_truth``: three catalogue objects other than the
+  task's, the bowl and the plate (thin, concave) among them (OTHER_OBJECTS), through the
+  perception and the ground-truth graphs, 10 trials each: nothing is tuned to the task's three.
 
 Time per action is split, on this client's clock, into render (command seen -> the world's new
 pusher state), ingest (-> its observation), estimate (-> the scene of that state) and plan (->
@@ -64,12 +67,18 @@ from _common import REPO, RESULTS, code_digest, file_digest, settings_key, write
 
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 FOURTH_OBJECT = "004_sugar_box"
-MODES = ("perception", "ground_truth", "open_loop", "objects_2", "objects_4")
+OTHER_OBJECTS = ["024_bowl", "029_plate", "004_sugar_box"]
+MODES = ("perception", "ground_truth", "open_loop", "objects_2", "objects_4", "other_objects",
+         "other_objects_ground_truth")
+GROUND_TRUTH_MODES = ("ground_truth", "other_objects_ground_truth")
+OTHER_MODES = ("objects_2", "objects_4", "other_objects", "other_objects_ground_truth")
 
 
 def mode_objects(mode: str) -> list[str]:
     return {"objects_2": list(TASK_OBJECTS[:2]),
-            "objects_4": [*TASK_OBJECTS, FOURTH_OBJECT]}.get(mode, list(TASK_OBJECTS))
+            "objects_4": [*TASK_OBJECTS, FOURTH_OBJECT],
+            "other_objects": OTHER_OBJECTS,
+            "other_objects_ground_truth": OTHER_OBJECTS}.get(mode, list(TASK_OBJECTS))
 
 
 # What the benchmark's graphs run: every package but the arm's driver, and of the bringup only
@@ -163,7 +172,7 @@ def stage_seconds(events, since: float) -> dict[str, list[float]]:
 
 
 def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
-    perception = mode != "ground_truth"
+    perception = mode not in GROUND_TRUTH_MODES
     graph = "sim_perception.yaml" if perception else "sim_ground_truth.yaml"
     planner = {"model_path": str(model_path(cache, args.dynamics)), "seed": 0,
                "samples": samples_for(len(names)),
@@ -189,14 +198,14 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
                 tasks[seed] = (goal, world.object_poses(), world.pusher_position()[:2])
         rclpy.init(domain_id=args.domain_id)
         # On ground truth the bridge's /sim/ground_truth is remapped onto /osf/scene.
-        client = Client("/osf/scene" if mode == "ground_truth" else "/sim/ground_truth")
+        client = Client("/osf/scene" if mode in GROUND_TRUTH_MODES else "/sim/ground_truth")
         launcher = start_graph(mode, names, args, cache, store / "logs")
         try:
             client.spin_until(lambda: client.reset_client.service_is_ready()
                               and client.action.server_is_ready(), 300, "graph", launcher)
             for seed in tqdm(todo, desc=mode, unit="trial"):
                 record = run_trial(client, launcher, names, seed, *tasks[seed], args.actions,
-                                   perception=mode != "ground_truth")
+                                   perception=mode not in GROUND_TRUTH_MODES)
                 atomic_write_json(store / f"trial_{seed:03d}.json", record)
         finally:
             launcher.stop()
@@ -279,7 +288,21 @@ def figures_of(records: list[dict]) -> dict:
     if traced:  # how far the scenes the planner got were from the truth, over every state
         out["estimate_pos_err_m_mean"] = float(np.mean(traced))
         out["estimate_pos_err_m_max"] = float(np.max(traced))
+        out["estimate_pos_err_m_by_object"] = estimate_errors_by_object(records)
     return out
+
+
+def estimate_errors_by_object(records: list[dict]) -> dict[str, float]:
+    """Each object's mean estimate error over every traced state: a thin or concave object's
+    own figure, which the mean over the scene would hide."""
+    errors: dict[str, list[float]] = {}
+    for r in records:
+        trace = r.get("trace", {})
+        for est, true in zip(trace.get("estimate", []), trace.get("truth", []), strict=True):
+            for name, e in zip(r["objects"], position_errors(np.array(est), np.array(true)),
+                               strict=True):
+                errors.setdefault(name, []).append(float(e))
+    return {name: float(np.mean(e)) for name, e in errors.items()}
 
 
 def with_earlier_modes(figures: dict, notes: dict, path: Path) -> tuple[dict, dict]:
@@ -317,7 +340,7 @@ def check_models(args, cache: Path, mode: str) -> dict:
     except DynamicsFileError as err:
         sys.exit(f"closed_loop: {err}\n  train it: train_dynamics --preset {args.dynamics}")
     digests = {"dynamics": file_digest(model_path(cache, args.dynamics))}
-    for name in sorted(mode_objects(mode)) if mode != "ground_truth" else []:
+    for name in sorted(mode_objects(mode)) if mode not in GROUND_TRUTH_MODES else []:
         path = kiloosf_path(cache, name, args.kiloosf)
         try:
             KiloOSF.load(path, name)
@@ -332,7 +355,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=30, help="trials of the 3-object modes")
-    p.add_argument("--trials-other", type=int, default=10, help="trials with 2 and 4 objects")
+    p.add_argument("--trials-other", type=int, default=10,
+                   help="trials with 2 and 4 objects, and with the other objects")
     p.add_argument("--trials-open-loop", type=int, default=None,
                    help="open-loop trials; default: --trials")
     p.add_argument("--actions", type=int, default=EPISODE_ACTIONS)
@@ -352,8 +376,8 @@ def main() -> None:
                           "dynamics": args.dynamics}
         stores[mode] = cache / "benchmarks" / "closed_loop" / settings_key(settings[mode]) / mode
     for mode in args.modes:
-        trials = {"objects_2": args.trials_other, "objects_4": args.trials_other,
-                  "open_loop": args.trials_open_loop or args.trials}.get(mode, args.trials)
+        trials = args.trials_other if mode in OTHER_MODES else \
+            args.trials_open_loop or args.trials if mode == "open_loop" else args.trials
         figures[mode] = figures_of(run_mode(mode, trials, args, cache, stores[mode]))
     run = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
@@ -364,6 +388,10 @@ def main() -> None:
         figures["perception_over_ground_truth"] = (
             figures["perception"]["final_pos_err_m_mean"]
             / figures["ground_truth"]["final_pos_err_m_mean"])
+    if "other_objects" in figures and "other_objects_ground_truth" in figures:
+        figures["other_objects_over_ground_truth"] = (
+            figures["other_objects"]["final_pos_err_m_mean"]
+            / figures["other_objects_ground_truth"]["final_pos_err_m_mean"])
     if "perception" in figures:
         figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
     write_results("closed_loop", figures, {
