@@ -177,6 +177,8 @@ def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
     planner = {"model_path": str(model_path(cache, args.dynamics)), "seed": 0,
                "samples": samples_for(len(names)),
                "mode": "open_loop" if mode == "open_loop" else "closed_loop"}
+    if args.planner_threads is not None:
+        planner["torch_threads"] = args.planner_threads
     overrides = {"bridge": {"objects": names}, "planner": planner}
     if perception:
         overrides["estimator"] = {"objects": names, "preset": args.kiloosf, "state_file": ""}
@@ -364,6 +366,8 @@ def main() -> None:
     p.add_argument("--kiloosf", default="full", choices=("quick", "full"))
     p.add_argument("--dynamics", default="full", choices=("quick", "full"))
     p.add_argument("--domain-id", type=int, default=77)
+    p.add_argument("--planner-threads", type=int, default=None,
+                   help="the planner's torch_threads (default: the graph file's)")
     args = p.parse_args()
     cache = default_cache_dir()
     code = code_digest(graph_code())
@@ -374,6 +378,8 @@ def main() -> None:
         settings[mode] = {"code": code, "models": check_models(args, cache, mode),
                           "actions": args.actions, "kiloosf": args.kiloosf,
                           "dynamics": args.dynamics}
+        if args.planner_threads is not None:  # absent by default: the stores keep their keys
+            settings[mode]["planner_threads"] = args.planner_threads
         stores[mode] = cache / "benchmarks" / "closed_loop" / settings_key(settings[mode]) / mode
     for mode in args.modes:
         trials = args.trials_other if mode in OTHER_MODES else \
