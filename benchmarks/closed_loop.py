@@ -389,7 +389,11 @@ def main() -> None:
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     notes = {"settings": settings, "stores": {m: str(p) for m, p in stores.items()},
              "runs": {mode: run for mode in args.modes}}
-    figures, notes = with_earlier_modes(figures, notes, RESULTS / "closed_loop.json")
+    # An experiment on the planner's threads has a file of its own: a few trials of it must
+    # never stand in for the headline's figures in closed_loop.json.
+    name = "closed_loop" if args.planner_threads is None else \
+        f"closed_loop_planner_threads_{args.planner_threads}"
+    figures, notes = with_earlier_modes(figures, notes, RESULTS / f"{name}.json")
     if "perception" in figures and "ground_truth" in figures:
         figures["perception_over_ground_truth"] = (
             figures["perception"]["final_pos_err_m_mean"]
@@ -400,7 +404,7 @@ def main() -> None:
             / figures["other_objects_ground_truth"]["final_pos_err_m_mean"])
     if "perception" in figures:
         figures["s_per_action_median"] = figures["perception"]["s_per_action_median"]
-    write_results("closed_loop", figures, {
+    write_results(name, figures, {
         **notes,
         "targets": {"perception.final_pos_err_m_mean": 0.04, "perception_over_ground_truth": 1.3,
                     "s_per_action_median": 2.0},
