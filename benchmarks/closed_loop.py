@@ -200,14 +200,15 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
                 tasks[seed] = (goal, world.object_poses(), world.pusher_position()[:2])
         rclpy.init(domain_id=args.domain_id)
         # On ground truth the bridge's /sim/ground_truth is remapped onto /osf/scene.
-        client = Client("/osf/scene" if mode in GROUND_TRUTH_MODES else "/sim/ground_truth")
+        perception = mode not in GROUND_TRUTH_MODES
+        client = Client("/sim/ground_truth" if perception else "/osf/scene")
         launcher = start_graph(mode, names, args, cache, store / "logs")
         try:
             client.spin_until(lambda: client.reset_client.service_is_ready()
                               and client.action.server_is_ready(), 300, "graph", launcher)
             for seed in tqdm(todo, desc=mode, unit="trial"):
                 record = run_trial(client, launcher, names, seed, *tasks[seed], args.actions,
-                                   perception=mode not in GROUND_TRUTH_MODES)
+                                   perception=perception)
                 atomic_write_json(store / f"trial_{seed:03d}.json", record)
         finally:
             launcher.stop()
@@ -353,6 +354,14 @@ def check_models(args, cache: Path, mode: str) -> dict:
     return digests
 
 
+def trials_of(mode: str, args) -> int:
+    if mode in OTHER_MODES:
+        return args.trials_other
+    if mode == "open_loop":
+        return args.trials_open_loop or args.trials
+    return args.trials
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -382,9 +391,8 @@ def main() -> None:
             settings[mode]["planner_threads"] = args.planner_threads
         stores[mode] = cache / "benchmarks" / "closed_loop" / settings_key(settings[mode]) / mode
     for mode in args.modes:
-        trials = args.trials_other if mode in OTHER_MODES else \
-            args.trials_open_loop or args.trials if mode == "open_loop" else args.trials
-        figures[mode] = figures_of(run_mode(mode, trials, args, cache, stores[mode]))
+        figures[mode] = figures_of(run_mode(mode, trials_of(mode, args), args, cache,
+                                            stores[mode]))
     run = {"command": " ".join([Path(sys.executable).name, *sys.argv]),
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     notes = {"settings": settings, "stores": {m: str(p) for m, p in stores.items()},

@@ -102,10 +102,11 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     assert distance_to_line(tips, start, v).max() < 0.005
     assert np.abs(tips[:, 2] - READY[2]).max() < 0.005
     # On a loaded machine the 20 commands take longer than 1 s to send: the travel is judged
-    # on how long they were streamed (0.36 m seen for a 1 s bound of 0.25).
+    # on how long they were streamed (0.36 m seen for a 1 s bound of 0.25), with the bounds
+    # the fixed second had (0.9 of it, 0.4 s more).
     streamed = last_command + 0.05 - first_command
     travelled = (tips[-1, :2] - start[:2]) @ v / np.linalg.norm(v)
-    assert 0.75 * streamed < travelled / np.linalg.norm(v) < streamed + 0.6, (travelled, streamed)
+    assert 0.9 * streamed < travelled / np.linalg.norm(v) < streamed + 0.4, (travelled, streamed)
     steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
     last_motion = stamps[1:][steps > 1e-4].max()
     # The watchdog (0.2 s) stopped the arm: without it the arm would move on for the whole

@@ -56,11 +56,11 @@ class DriverNodeSettings:
     tool_offset: tuple[float, float, float] = PusherTool().offset
 
     def __post_init__(self):
-        if not self.control_rate > 0:
-            raise ValueError(f"control_rate must be positive, got {self.control_rate}")
-        if not (self.park_timeout >= 0 and self.body_rate > 0):
-            raise ValueError(f"park_timeout must be >= 0 and body_rate > 0, got "
-                             f"{self.park_timeout} and {self.body_rate}")
+        for rate in ("control_rate", "body_rate"):
+            if not getattr(self, rate) > 0:
+                raise ValueError(f"{rate} must be positive, got {getattr(self, rate)}")
+        if not self.park_timeout >= 0:
+            raise ValueError(f"park_timeout must be >= 0, got {self.park_timeout}")
 
 
 NODE_PARAMETERS = {
