@@ -35,15 +35,22 @@ class FakeArmController(Node):
         self.create_timer(1.0 / rate, self._on_tick)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
+        self._catch_up()  # the simulated clock at the moment of receipt, for a stamped one
         try:
-            self.sim.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
+            self.sim.world.send_arm_trajectory(
+                *conv.joint_trajectory_to_arrays(msg),
+                started_ago=conv.joint_trajectory_age(msg, self.get_clock().now().to_msg()))
         except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"trajectory refused: {err}")
 
-    def _on_tick(self) -> None:
+    def _catch_up(self) -> None:
         now = time.monotonic() - self.t0
         while self.sim.time < now:
             self.sim.step()
+
+    def _on_tick(self) -> None:
+        self._catch_up()
+        now = self.sim.time
         if self.drop_after is not None and now > self.drop_after:
             return
         self.pub.publish(conv.arrays_to_joint_state(JOINT_NAMES, *self.sim.joint_state(),

@@ -16,7 +16,14 @@ from osf_viperx.pusher_driver import (
     DriverError,
     PusherDriver,
 )
-from osf_viperx.vx300s import LOWER, SLEEP_POSE, UPPER, PusherKinematics, load_mount
+from osf_viperx.vx300s import (
+    JOINT_NAMES,
+    LOWER,
+    SLEEP_POSE,
+    UPPER,
+    PusherKinematics,
+    load_mount,
+)
 
 from ros_harness import REPO
 
@@ -105,6 +112,59 @@ def test_workspace_edges_clip_the_path(kinematics):
         assert tips[:, 1].min() > y0 - 0.001
         assert tips[-1, 1] == pytest.approx(y0, abs=0.002)
         assert any("workspace" in text for _, text in logs)
+
+
+def test_a_late_path_is_joined_by_the_next_without_a_jump_at_the_edge(kinematics):
+    """Trajectories are stamped (as viperx_driver sends them): one that arrives 0.1 s late is
+    followed where it says to be, and the next, on time and replacing it in flight, joins it
+    without a jump, so the tip stops at the workspace edge (with zero stamps the controller
+    started the first late and jumped 5 cm ahead to the second: 2.9 mm past the edge)."""
+    driver, sim, _ = ready_arm(kinematics)
+    with sim:
+        while sim.tip()[1] > -0.119:  # to y = -0.12: an action at 0.4 m/s then ends clipped
+            speed = min(0.4, (sim.tip()[1] + 0.12) / (50 / 240))
+            sim.send(driver.command([0.0, -speed], sim.time))
+            run_in_loop(sim, driver, 0.3)
+
+        def published(path):  # the node's message: the points ahead, stamped now
+            return path.points_after(sim.time, driver.config.waypoint_dt), sim.time
+
+        first, first_stamp = published(driver.command([0.0, -0.4], sim.time))
+        rows = [run_in_loop(sim, driver, 0.1)]
+        sim.world.send_arm_trajectory(JOINT_NAMES, *first, started_ago=sim.time - first_stamp)
+        rows.append(run_in_loop(sim, driver, 0.08))
+        second, _ = published(driver.command([0.0, -0.4], sim.time))
+        sim.world.send_arm_trajectory(JOINT_NAMES, *second, started_ago=0.0)
+        rows.append(run_in_loop(sim, driver, 0.6))
+        tips = np.vstack(rows)[:, 1:]
+        y0 = driver.config.workspace[2]
+        assert tips[:, 1].min() > y0 - 5e-4 and tips[-1, 1] == pytest.approx(y0, abs=5e-4)
+
+
+def test_a_push_planned_too_slowly_starts_late_not_with_a_jump(kinematics):
+    """Planning a push takes about 30 ms (plan_lead, 50 ms, covers it); on a loaded machine it
+    took 0.1 s, and the path's first points had passed when it was sent: the arm jumped to
+    catch up (4 m/s seen, and the tip 2.6 mm past the workspace edge). on_time starts it late
+    instead: no faster than commanded, and stopped at the edge."""
+    driver, sim, logs = ready_arm(kinematics)
+    with sim:
+        while sim.tip()[1] > -0.169:  # to rest at y = -0.17
+            speed = min(0.4, (sim.tip()[1] + 0.17) / (50 / 240))
+            sim.send(driver.command([0.0, -speed], sim.time))
+            run_in_loop(sim, driver, 0.3)
+        path = driver.command([0.0, -0.4], sim.time)
+        run_in_loop(sim, driver, 0.1)  # planning took this long
+        path = driver.on_time(path, sim.time)
+        sim.world.send_arm_trajectory(
+            JOINT_NAMES, *path.points_after(sim.time, driver.config.waypoint_dt), started_ago=0.0)
+        tips = run_in_loop(sim, driver, 0.5)[:, 1:]
+        speeds = np.linalg.norm(np.diff(tips[:, :2], axis=0), axis=1) / sim.time_step
+        # Sent on time, the simulated arm's first step from rest reaches 0.65 m/s too (its motor
+        # gains); the jump reached 2.9 m/s.
+        assert speeds.max() < 0.8, speeds.max()
+        y0 = driver.config.workspace[2]
+        assert tips[:, 1].min() > y0 - 0.0015 and tips[-1, 1] == pytest.approx(y0, abs=5e-4)
+        assert any("too late to start on time" in text for _, text in logs)
 
 
 def test_joint_speed_limit_slows_the_path_down(kinematics):

@@ -132,6 +132,20 @@ def test_follower_replaces_paths_from_where_the_old_one_had_got_to():
     np.testing.assert_allclose(follower.desired(9.0)[0], 0.0)  # refused whole; old one kept
 
 
+def test_a_stamped_trajectory_is_followed_where_it_says_to_be_however_late():
+    follower = TrajectoryFollower(JOINT_NAMES, np.zeros(6))
+    # Stamped at t = 1, points at 1 and 2 s from the stamp; arrives at t = 2.5, half-way.
+    follower.accept(JOINT_NAMES, [1.0, 2.0], [np.ones(6), np.full(6, 3.0)], now=2.5, start=1.0)
+    np.testing.assert_allclose(follower.desired(2.5)[0], 2.0)  # not from 0, where it was
+    np.testing.assert_allclose(follower.desired(3.0)[0], 3.0)
+    # Early (stamped ahead): from the current position to the first point at its time.
+    follower.accept(JOINT_NAMES, [1.0], [np.zeros(6)], now=4.0, start=5.0)
+    np.testing.assert_allclose(follower.desired(5.0)[0], 1.5)
+    with pytest.raises(TrajectoryError, match="ended 0.500 s before it arrived"):
+        follower.accept(JOINT_NAMES, [1.0], [np.full(6, 9.0)], now=6.5, start=5.0)
+    np.testing.assert_allclose(follower.desired(9.0)[0], 0.0)  # refused whole; old one kept
+
+
 def test_path_points_after_now_as_a_trajectory_carries_them():
     path = JointPath([1.0, 2.0, 3.0], np.arange(18.0).reshape(3, 6))
     times, q = path.points_after(1.5, lead=0.02)

@@ -236,16 +236,26 @@ def joint_trajectory_to_arrays(msg: JointTrajectory) -> tuple[list[str], np.ndar
     return names, times, positions
 
 
-def arrays_to_joint_trajectory(names, times, positions) -> JointTrajectory:
-    """Positions (K, J) reached ``times`` (K,) seconds from the start; the stamp is zero, which
-    a joint_trajectory_controller reads as: start on receipt."""
+def arrays_to_joint_trajectory(names, times, positions,
+                               stamp: Time | None = None) -> JointTrajectory:
+    """Positions (K, J) reached ``times`` (K,) seconds after ``stamp``; no stamp (zero) is what a
+    joint_trajectory_controller reads as: start on receipt."""
     msg = JointTrajectory(joint_names=list(names))
+    if stamp is not None:
+        msg.header.stamp = stamp
     for t, q in zip(times, positions, strict=True):
         sec, nanosec = divmod(int(round(float(t) * 1e9)), 1_000_000_000)
         msg.points.append(JointTrajectoryPoint(positions=[float(v) for v in q],
                                                time_from_start=Duration(sec=sec,
                                                                         nanosec=nanosec)))
     return msg
+
+
+def joint_trajectory_age(msg: JointTrajectory, now: Time) -> float | None:
+    """How long before ``now`` the trajectory's start stamp was, s; None for a zero stamp."""
+    if msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0:
+        return None
+    return time_to_seconds(now) - time_to_seconds(msg.header.stamp)
 
 
 def joint_state_to_array(msg: JointState, names) -> np.ndarray:

@@ -289,11 +289,15 @@ class World:
         self._active_steps += 1
 
     # --- the arm ---------------------------------------------------------------------------
-    def send_arm_trajectory(self, joint_names, times_from_start, positions) -> JointPath:
-        """A joint trajectory as the arm's controller receives it now (replaces the last)."""
+    def send_arm_trajectory(self, joint_names, times_from_start, positions,
+                            started_ago: float | None = None) -> JointPath:
+        """A joint trajectory as the arm's controller receives it now (replaces the last);
+        ``started_ago``: how long before now its stamp was (None: a zero stamp, start now)."""
         if self.arm_controller is None:
             raise ValueError("this world has no arm")
-        return self.arm_controller.accept(joint_names, times_from_start, positions, self.time)
+        start = None if started_ago is None else self.time - started_ago
+        return self.arm_controller.accept(joint_names, times_from_start, positions, self.time,
+                                          start)
 
     def send_arm_path(self, path: JointPath, lead: float = 0.02) -> JointPath:
         """A driver's path, as its trajectory message would carry it."""

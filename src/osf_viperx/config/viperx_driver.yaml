@@ -10,7 +10,9 @@
     command_timeout: 0.2      # s, continuous mode
     horizon: 0.2              # s, continuous mode
     waypoint_dt: 0.02         # s
+    plan_lead: 0.05           # s, command to push start (planning one takes about 30 ms)
     control_rate: 50.0        # Hz
+    stamp_trajectories: true  # false: zero stamps (a controller on another clock)
     body_rate: 10.0           # Hz, /pusher/body (the arm's links, for background masks)
     max_speed: 0.5            # m/s, faster commands are refused
     max_joint_speed: 2.5      # rad/s (the vx300s allows pi)

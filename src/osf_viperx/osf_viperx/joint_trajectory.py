@@ -2,9 +2,10 @@
 
 The driver plans in ``JointPath``s (it must know where it has told the arm to be at any moment,
 to start the next path there), and the simulated arm's controller follows the same objects: a new
-trajectory replaces the old one, starting from wherever the old one had got to, positions are
-interpolated linearly between points (what ros2_control's joint_trajectory_controller does for
-position-only points), and the last point is held.
+trajectory replaces the old one, starting from wherever the old one had got to (or, stamped, from
+where the new one says to be at that moment, however late it came), positions are interpolated
+linearly between points (what ros2_control's joint_trajectory_controller does for position-only
+points), and the last point is held.
 """
 
 from __future__ import annotations
@@ -90,10 +91,14 @@ class TrajectoryFollower:
                                   f"finite values, got {initial.tolist()}")
         self.path = JointPath.hold(initial, 0.0)
 
-    def accept(self, joint_names, times_from_start, positions, now: float) -> JointPath:
+    def accept(self, joint_names, times_from_start, positions, now: float,
+               start: float | None = None) -> JointPath:
         """Replace the trajectory: ``positions`` (K, J) in the order of ``joint_names``, reached
-        ``times_from_start`` (K,) after ``now``. The path starts from the current desired
-        position; a bad trajectory is refused whole and the old one kept."""
+        ``times_from_start`` (K,) after ``start`` (a stamped trajectory's start, in this clock;
+        None, a zero stamp: on receipt, ``now``). What lies before ``now`` is the past: the path
+        begins where the trajectory says to be now, or from the current desired position when
+        all of it is ahead. A bad trajectory, or a stamped one already over when it arrives, is
+        refused whole and the old one kept."""
         names = tuple(joint_names)
         if sorted(names) != sorted(self.joint_names):
             raise TrajectoryError(f"trajectory joints {list(names)} do not match the "
@@ -105,15 +110,18 @@ class TrajectoryFollower:
                                   f"got {positions.shape} for {times.size} points")
         if np.any(times < 0):
             raise TrajectoryError("time_from_start must not be negative")
-        order = [names.index(n) for n in self.joint_names]
-        q_now, _ = self.desired(now)
-        if times[0] <= 0:  # a first point at 0 s is where to be now
-            path = JointPath(now + times, positions[:, order])
-        else:
-            path = JointPath(np.r_[now, now + times],
-                             np.vstack([q_now[None], positions[:, order]]))
-        self.path = path
-        return path
+        positions = positions[:, [names.index(n) for n in self.joint_names]]
+        stamped = start is not None
+        at = (now if start is None else float(start)) + times
+        if stamped and at[-1] < now:
+            raise TrajectoryError(f"the trajectory ended {now - at[-1]:.3f} s before it arrived")
+        ahead = at > now
+        if ahead.all():
+            q_now, _ = self.desired(now)
+        else:  # a first point at 0 s on receipt, or points a late stamped trajectory has passed
+            q_now, _ = JointPath(at, positions).sample(now)
+        self.path = JointPath(np.r_[now, at[ahead]], np.vstack([q_now[None], positions[ahead]]))
+        return self.path
 
     def desired(self, now: float) -> tuple[np.ndarray, np.ndarray]:
         return self.path.sample(now)

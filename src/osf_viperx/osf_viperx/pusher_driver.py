@@ -52,6 +52,7 @@ class DriverConfig:
     command_timeout: float = 0.2            # s; continuous mode: a command's lifetime
     horizon: float = 0.2                    # s; continuous mode: how far ahead each path reaches
     waypoint_dt: float = 0.02               # s between trajectory points
+    plan_lead: float = 0.05                 # s; a push begins this long after its command
     max_speed: float = 0.5                  # m/s; faster tip commands are refused
     max_joint_speed: float = 2.5            # rad/s; below the vx300s's pi
     workspace: tuple[float, float, float, float] = (-0.2, 0.2, -0.2, 0.2)  # tip x/y, table
@@ -65,16 +66,24 @@ class DriverConfig:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        self._check_positive()
+        if not 0 <= self.plan_lead < 1:
+            raise ValueError(f"plan_lead must be in [0, 1) s, got {self.plan_lead}")
+        if self.max_joint_speed > MAX_JOINT_SPEED or self.transit_speed > self.max_joint_speed:
+            raise ValueError(f"need transit_speed <= max_joint_speed <= {MAX_JOINT_SPEED:.4f} "
+                             f"rad/s (the vx300s's limit), got {self.transit_speed} and "
+                             f"{self.max_joint_speed}")
+        self._check_box()
+
+    def _check_positive(self):
         for name in ("action_duration", "command_timeout", "horizon", "waypoint_dt",
                      "max_speed", "max_joint_speed", "transit_speed", "max_tracking_error",
                      "joint_state_timeout"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
-        if self.max_joint_speed > MAX_JOINT_SPEED or self.transit_speed > self.max_joint_speed:
-            raise ValueError(f"need transit_speed <= max_joint_speed <= {MAX_JOINT_SPEED:.4f} "
-                             f"rad/s (the vx300s's limit), got {self.transit_speed} and "
-                             f"{self.max_joint_speed}")
+
+    def _check_box(self):
         x0, x1, y0, y1 = self.workspace
         if not (x0 < x1 and y0 < y1):
             raise ValueError(f"workspace must be (x_min, x_max, y_min, y_max), got "
@@ -111,6 +120,7 @@ class PusherDriver:
         self._after_move = READY
         self._command = np.zeros(2)
         self._command_time = -math.inf
+        self._motion_start = -math.inf  # when the plan's own motion begins (see on_time)
         self._halted_for_staleness = False
 
     # --- checks ----------------------------------------------------------------------------
@@ -222,6 +232,7 @@ class PusherDriver:
 
     def _begin(self, path: JointPath, after: str, what: str) -> JointPath:
         self.plan = self._checked(path)
+        self._motion_start = path.start
         self.state, self._after_move = MOVING, after
         self._command_time = -math.inf
         self.log("info", f"{what} ({path.end - path.start:.1f} s)")
@@ -329,8 +340,13 @@ class PusherDriver:
         return self._push(v, now, min(cfg.horizon, cfg.command_timeout))
 
     def _push(self, v: np.ndarray, now: float, duration: float) -> JointPath:
+        """The line begins ``plan_lead`` after ``now``, where the path in flight will be then:
+        its IK takes about 30 ms, and a path whose first points had passed by the time it was
+        sent would start with a jump to catch up (seen: 4 m/s, and the tip 2.6 mm past the
+        workspace edge). Until then the new path follows the old one."""
         cfg = self.config
-        q0 = self._planned_q(now)
+        t0 = now + cfg.plan_lead
+        q_now, q0 = self._planned_q(now), self._planned_q(t0)
         p0 = self.kin.tip(q0)
         k = max(1, int(math.ceil(duration / cfg.waypoint_dt - 1e-9)))
         offsets = np.linspace(0, duration, k + 1)[1:]
@@ -341,10 +357,28 @@ class PusherDriver:
             self.log("warning", "the command would take the pusher out of the workspace "
                                 f"{cfg.workspace}: clipped at its edge")
         points = np.column_stack([clipped, np.full(k, cfg.push_height)])
-        times, qs, slowed = self._line(now, q0, points, duration / k, cfg.max_joint_speed)
+        times, qs, slowed = self._line(t0, q0, points, duration / k, cfg.max_joint_speed)
         if slowed:
             self.log("warning", "the push needs joints over max_joint_speed here: slowed down")
+        if t0 > now:
+            times, qs = np.r_[now, times], np.vstack([q_now[None], qs])
         self.plan = self._checked(JointPath(times, qs))
+        self._motion_start = t0
+        return self.plan
+
+    def on_time(self, path: JointPath, now: float) -> JointPath:
+        """``path``, the plan just made, as it can still be followed when it is sent at
+        ``now``: if planning outran ``plan_lead``, its motion is started late (the same
+        motion, delayed; from rest exactly, and never faster) rather than with a jump to where
+        it should be by now."""
+        late = now - self._motion_start
+        if path is not self.plan or late <= 0 or path.times.size < 2:
+            return path
+        self.log("warning", f"a path was planned {late * 1000:.0f} ms too late to start on "
+                            "time (plan_lead too short for this machine?): started late")
+        moving = path.times >= self._motion_start
+        self.plan = JointPath(np.where(moving, path.times + late, path.times), path.positions)
+        self._motion_start = now
         return self.plan
 
     def tick(self, now: float) -> JointPath | None:

@@ -228,7 +228,9 @@ class PyBulletBridge(Node):
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:
-            self.rig.world.send_arm_trajectory(*conv.joint_trajectory_to_arrays(msg))
+            self.rig.world.send_arm_trajectory(
+                *conv.joint_trajectory_to_arrays(msg),
+                started_ago=conv.joint_trajectory_age(msg, self.get_clock().now().to_msg()))
         except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"joint trajectory refused: {err}")
 

@@ -53,6 +53,7 @@ class DriverNodeSettings:
     sleep_on_shutdown: bool = True
     park_timeout: float = 10.0      # s; the longest wait for the park on shut-down
     body_rate: float = 10.0         # Hz of /pusher/body (2.4 ms a message)
+    stamp_trajectories: bool = True  # the controller shares this clock (see NODE_PARAMETERS)
     tool_offset: tuple[float, float, float] = PusherTool().offset
 
     def __post_init__(self):
@@ -75,6 +76,10 @@ NODE_PARAMETERS = {
                     "(the trajectory was sent; the controller finishes it)",
     "tool_offset": "pusher tip in the end-effector frame, m (the pusher runs along the "
                    "end-effector's x axis)",
+    "stamp_trajectories": "stamp each trajectory with the time its points count from, so the "
+                          "controller follows the plan however late it arrives (a path that "
+                          "replaces one in flight then joins it without a jump); false: a "
+                          "zero stamp, start on receipt, for a controller on another clock",
     "body_rate": "Hz at most of /pusher/body, the arm's links as capsules (each message costs "
                  "about 2.4 ms; at every 100 Hz joint state they delayed commands under load)",
 }
@@ -85,6 +90,9 @@ DRIVER_PARAMETERS = {
     "command_timeout": "continuous mode: stop when the last command is older, s",
     "horizon": "continuous mode: path length sent ahead, s",
     "waypoint_dt": "s between trajectory points",
+    "plan_lead": "s from a command to the start of its push: the time to plan it (about 30 ms) "
+                 "and send it; a push planned later than that is started late, never with a "
+                 "jump",
     "max_speed": "pusher speed limit, m/s; faster commands are refused",
     "max_joint_speed": "rad/s, at most pi",
     "workspace": "tip box in the table frame, [x_min, x_max, y_min, y_max], m",
@@ -139,9 +147,12 @@ class ViperXDriver(Node):
     def _send(self, path: JointPath | None) -> None:
         if path is None:
             return
-        times, positions = path.points_after(time.monotonic(), self.driver.config.waypoint_dt)
+        now = time.monotonic()
+        path = self.driver.on_time(path, now)
+        stamp = self.get_clock().now().to_msg() if self.settings.stamp_trajectories else None
+        times, positions = path.points_after(now, self.driver.config.waypoint_dt)
         self.trajectory_pub.publish(conv.arrays_to_joint_trajectory(JOINT_NAMES, times,
-                                                                    positions))
+                                                                    positions, stamp))
 
     # --- callbacks -------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
