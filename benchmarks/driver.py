@@ -10,7 +10,8 @@
    executes them in action mode, the loop as the nodes run it (joint states at 100 Hz, the
    driver's tick at 50 Hz, 5 ms from a path's sending to its arrival). The error is the distance
    of the simulated tip (PyBullet's own kinematics) from where the commands put it at the same
-   instant (the integrated velocities, clipped to the workspace as the driver clips), over every
+   instant, counted from plan_lead (50 ms) after the first, when the driver begins each push
+   (the integrated velocities, clipped to the workspace as the driver clips), over every
    physics step; `path_err_mm_mean` is the distance to that path regardless of timing. The peer
    is the bridge's floating cylinder given the same commands from the same start; where the
    pushed objects end (`final_pos_err_arm_over_cylinder`, mean final object error to the goal,
@@ -18,6 +19,7 @@
 3. `watchdog_stop_s`: the driver node against the fake arm_controller over ROS, continuous mode,
    command_timeout 0.2 s, once the driver says the arm is ready: commands at 20 Hz for 1 s toward
    the workspace's centre line (so no push ends clipped at the workspace's edge), then none; the
+   arm moves on for plan_lead (50 ms) after a command's expiry, by design; the
    time from the last command to the last joint state in which the tip still moved (> 0.1 mm
    in 10 ms), median over --stops repeats (target: within 0.3 s). A stop in which the tip was
    not moving when the last command went out measured nothing: it is counted as failed, never
@@ -196,7 +198,10 @@ def tracking_trial(seed: int, kin: PusherKinematics, model, config: DriverConfig
         rows.append(run_in_loop(sim, driver, 0.3))
         rows = np.vstack(rows)
         arm_final = float(position_errors(world.object_poses(), goal).mean())
-    ideal = ideal_path(start_tip[:2], plan, duration, config.workspace, rows[:, 0] - t0)
+    # Each push begins plan_lead after its command (time to plan it on a real machine): the
+    # ideal is timed from there, so the figure is the tracking, not that chosen delay.
+    ideal = ideal_path(start_tip[:2], plan, duration, config.workspace,
+                       np.maximum(rows[:, 0] - t0 - config.plan_lead, 0.0))
     arm_err = np.linalg.norm(np.column_stack([rows[:, 1:3] - ideal,
                                               rows[:, 3] - config.push_height]), axis=1)
     arm_path_err = distance_to_polyline(rows[:, 1:3], ideal[::4])
