@@ -39,7 +39,7 @@ class FakeArmController(Node):
         try:
             self.sim.world.send_arm_trajectory(
                 *conv.joint_trajectory_to_arrays(msg),
-                started_ago=conv.joint_trajectory_age(msg, self.get_clock().now().to_msg()))
+                started_ago=conv.stamp_age(msg.header, self.get_clock().now().to_msg()))
         except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"trajectory refused: {err}")
 

@@ -169,9 +169,9 @@ def test_joint_trajectory_and_state_round_trips_and_checks():
     assert got_names == names
     np.testing.assert_allclose(got_times, times, atol=1e-9)
     np.testing.assert_allclose(got_positions, positions)
-    assert conv.joint_trajectory_age(msg, conv.seconds_to_time(5.0)) is None  # start on receipt
+    assert conv.stamp_age(msg.header, conv.seconds_to_time(5.0)) is None  # start on receipt
     stamped = conv.arrays_to_joint_trajectory(names, times, positions, conv.seconds_to_time(100.25))
-    assert conv.joint_trajectory_age(stamped, conv.seconds_to_time(100.5)) == pytest.approx(0.25)
+    assert conv.stamp_age(stamped.header, conv.seconds_to_time(100.5)) == pytest.approx(0.25)
     msg.points[1].positions = [0.3]
     with pytest.raises(conv.ConversionError, match="one position per joint"):
         conv.joint_trajectory_to_arrays(msg)

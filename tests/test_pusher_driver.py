@@ -265,6 +265,28 @@ def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
             driver.command([0.1, 0.0], t)
 
 
+def test_late_joint_states_are_judged_where_the_arm_was_sent_then(kinematics):
+    """Joint states that waited 0.2 s behind a busy core (the simulated-arm graph's bridge
+    renders three cameras between them) are compared with where the arm was told to be when
+    they were measured: compared with the plan at their arrival, pushes at 0.45 m/s looked
+    9 cm astray and halted the arm. A blocked arm still halts, its states late or not."""
+    logs = []
+    driver = PusherDriver(kinematics, log=lambda level, text: logs.append((level, text)))
+    sim = SimulatedArm(kinematics.table_from_base, q0=START)
+    with sim:
+        run_in_loop(sim, driver, 0.25, state_delay=0.2)
+        sim.send(driver.start(sim.time))
+        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.3, state_delay=0.2)
+        assert driver.state == READY, logs
+        for vy in (-0.45, -0.45, 0.45, 0.45):  # there and back, a new plan every action
+            sim.send(driver.command([0.0, vy], sim.time))
+            run_in_loop(sim, driver, 50 / 240, state_delay=0.2)
+        run_in_loop(sim, driver, 0.3, state_delay=0.2)
+        assert driver.state == READY, [text for level, text in logs if level == "error"]
+        far = sim.joint_state()[0] + np.array([0.5, 0, 0, 0, 0, 0])
+        assert driver.joint_state(far, sim.time, 0.2) is not None and driver.state == STOPPED
+
+
 def test_unsafe_set_ups_are_refused(kinematics):
     with pytest.raises(ValueError, match="max_joint_speed"):
         DriverConfig(max_joint_speed=4.0)

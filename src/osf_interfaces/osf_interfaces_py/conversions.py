@@ -251,11 +251,12 @@ def arrays_to_joint_trajectory(names, times, positions,
     return msg
 
 
-def joint_trajectory_age(msg: JointTrajectory, now: Time) -> float | None:
-    """How long before ``now`` the trajectory's start stamp was, s; None for a zero stamp."""
-    if msg.header.stamp.sec == 0 and msg.header.stamp.nanosec == 0:
+def stamp_age(header: Header, now: Time) -> float | None:
+    """How long before ``now`` a message's stamp was, s; None for a zero stamp (a trajectory's
+    "start on receipt", a joint state from a driver that stamps nothing)."""
+    if header.stamp.sec == 0 and header.stamp.nanosec == 0:
         return None
-    return time_to_seconds(now) - time_to_seconds(msg.header.stamp)
+    return time_to_seconds(now) - time_to_seconds(header.stamp)
 
 
 def joint_state_to_array(msg: JointState, names) -> np.ndarray:

@@ -41,6 +41,10 @@ class SimulatedArm:
         self.arm = self.world.arm
         self.controller = self.world.arm_controller
         self.time_step = self.world.config.time_step
+        # On the wire between the driver and the arm: kept across run_in_loop calls, so a
+        # state measured before a command is sent still reaches the driver after it.
+        self.paths_in_flight: list[tuple[float, JointPath]] = []   # (arrives at, path)
+        self.states_in_flight: list[tuple[float, np.ndarray]] = []  # (measured at, positions)
 
     @property
     def time(self) -> float:
@@ -70,15 +74,17 @@ class SimulatedArm:
 
 
 def run_in_loop(sim: SimulatedArm, driver, seconds: float, state_rate: float = 100.0,
-                control_rate: float = 50.0, latency: float = 0.0) -> np.ndarray:
+                control_rate: float = 50.0, latency: float = 0.0,
+                state_delay: float = 0.0) -> np.ndarray:
     """Run ``driver`` (a PusherDriver) against ``sim`` for ``seconds`` of simulated time, the
-    way the nodes run: joint states at ``state_rate``, the driver's tick at ``control_rate``,
-    every path sent arriving ``latency`` seconds later. Returns (steps, 4) rows of time and
-    the simulated tip (PyBullet's kinematics, not the driver's)."""
+    way the nodes run: joint states at ``state_rate``, reaching the driver ``state_delay``
+    seconds after they were measured (stamped, as a busy core delays them), the driver's tick
+    at ``control_rate``, every path sent arriving ``latency`` seconds later. Returns (steps, 4)
+    rows of time and the simulated tip (PyBullet's kinematics, not the driver's)."""
     steps = int(round(seconds / sim.time_step))
     state_every = max(1, int(round(1.0 / (state_rate * sim.time_step))))
     tick_every = max(1, int(round(1.0 / (control_rate * sim.time_step))))
-    in_flight: list[tuple[float, JointPath]] = []
+    in_flight, states = sim.paths_in_flight, sim.states_in_flight
     rows = np.zeros((steps, 4))
 
     def send(path):
@@ -87,7 +93,10 @@ def run_in_loop(sim: SimulatedArm, driver, seconds: float, state_rate: float = 1
 
     for i in range(steps):
         if i % state_every == 0:
-            send(driver.joint_state(sim.joint_state()[0], sim.time))
+            states.append((sim.time, sim.joint_state()[0]))
+        while states and states[0][0] + state_delay <= sim.time + 1e-12:
+            measured_at, q = states.pop(0)
+            send(driver.joint_state(q, sim.time, sim.time - measured_at))
         if i % tick_every == 0:
             send(driver.tick(sim.time))
         while in_flight and in_flight[0][0] <= sim.time + 1e-12:

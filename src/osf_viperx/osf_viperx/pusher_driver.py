@@ -114,7 +114,7 @@ class PusherDriver:
         self.config = config or DriverConfig()
         self.log = log
         self.state = WAITING
-        self.plan: JointPath | None = None
+        self._plans: list[JointPath] = []  # the plan, and those in force shortly before it
         self.measured: np.ndarray | None = None
         self.measured_time = -math.inf
         self._after_move = READY
@@ -158,9 +158,11 @@ class PusherDriver:
         return path
 
     # --- state in --------------------------------------------------------------------------
-    def joint_state(self, q, now: float) -> JointPath | None:
-        """A measured joint state; returns a halting path when the arm has strayed from the
-        plan (a collision, a blocked joint)."""
+    def joint_state(self, q, now: float, age: float | None = None) -> JointPath | None:
+        """A measured joint state, measured ``age`` s before ``now`` (its stamp; None: now);
+        returns a halting path when the arm has strayed from the plan (a collision, a blocked
+        joint). The plan is compared where it was at the measurement: a state that waited in a
+        queue behind a busy core is late, not astray."""
         q = np.asarray(q, dtype=float).reshape(-1)
         if q.shape != (6,) or not np.all(np.isfinite(q)):
             raise CommandRefused(f"joint state must be 6 finite positions, got {q.tolist()}")
@@ -169,13 +171,41 @@ class PusherDriver:
             self.log("info", "joint states are back; resume to take commands again")
             self._halted_for_staleness = False
         if self.plan is not None and self.state in (MOVING, READY):
-            planned, _ = self.plan.sample(now)
+            # Clipped: a clock skewed between machines must neither look ahead of now nor
+            # excuse a state older than the staleness bound.
+            lag = min(max(age or 0.0, 0.0), self.config.joint_state_timeout)
+            planned, _ = self._plan_at(now - lag).sample(now - lag)
             err = float(np.linalg.norm(self.kin.tip(q) - self.kin.tip(planned)))
             if err > self.config.max_tracking_error:
                 self.log("error", f"the pusher is {err * 1000:.0f} mm from where it was sent "
                                   "(blocked?): halting the arm")
                 return self._halt(now, measured=True)
         return None
+
+    @property
+    def plan(self) -> JointPath | None:
+        """The path last handed out: where the arm has been told to be, now and ahead."""
+        return self._plans[-1] if self._plans else None
+
+    @plan.setter
+    def plan(self, path: JointPath | None) -> None:
+        if path is None:
+            self._plans = []
+            return
+        # Each path is in force from its start until the next one's; those that ended in force
+        # more than joint_state_timeout ago cannot be what a joint state still counts against.
+        horizon = path.start - self.config.joint_state_timeout
+        kept = [p for p in self._plans if p.start < path.start]
+        while len(kept) > 1 and kept[1].start <= horizon:
+            kept.pop(0)
+        self._plans = kept + [path]
+
+    def _plan_at(self, t: float) -> JointPath:
+        """The plan that was in force at time ``t``."""
+        for path in reversed(self._plans):
+            if path.start <= t:
+                return path
+        return self._plans[0]
 
     def tip(self) -> np.ndarray | None:
         """Measured tip position (table frame), if a joint state has come."""

@@ -176,6 +176,7 @@ class PyBulletBridge(Node):
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
             f"{', '.join(s.objects)}, seed {s.seed}")
         self._publish_observation()
+        self._last_tick = time.monotonic()  # the set-up above is not time the world missed
 
     def on_shutdown(self) -> None:
         self.rig.close()
@@ -197,6 +198,7 @@ class PyBulletBridge(Node):
             return response
         self._command, self._command_time = np.zeros(2), -math.inf
         stamp = self._publish_observation()
+        self._last_tick = time.monotonic()
         response.success, response.message = True, (
             "episode reset to the given arrangement" if request.object_poses
             else f"episode reset with seed {request.seed}")
@@ -230,7 +232,7 @@ class PyBulletBridge(Node):
         try:
             self.rig.world.send_arm_trajectory(
                 *conv.joint_trajectory_to_arrays(msg),
-                started_ago=conv.joint_trajectory_age(msg, self.get_clock().now().to_msg()))
+                started_ago=conv.stamp_age(msg.header, self.get_clock().now().to_msg()))
         except (conv.ConversionError, TrajectoryError) as err:
             self.get_logger().warning(f"joint trajectory refused: {err}")
 
@@ -240,7 +242,13 @@ class PyBulletBridge(Node):
         world = self.rig.world
         if now - self._command_time > self.settings.command_timeout:
             self._command = np.zeros(2)
-        substeps = min(int(round(elapsed / world.config.time_step)), 4 * world.config.action_steps)
+        wanted = int(round(elapsed / world.config.time_step))
+        substeps = min(wanted, 4 * world.config.action_steps)
+        if substeps < wanted:
+            self.get_logger().warning(
+                f"the simulation dropped {(wanted - substeps) * world.config.time_step:.2f} s "
+                f"of real time ({elapsed:.2f} s since the last control tick)",
+                throttle_duration_sec=2.0)
         for _ in range(substeps):
             world.physics_step(self._command)
         if self._joints_pub is not None:

@@ -159,7 +159,8 @@ class ViperXDriver(Node):
         try:
             q = conv.joint_state_to_array(msg, JOINT_NAMES)
             now = time.monotonic()
-            self._send(self.driver.joint_state(q, now))
+            age = conv.stamp_age(msg.header, self.get_clock().now().to_msg())
+            self._send(self.driver.joint_state(q, now, age))
         except (conv.ConversionError, CommandRefused) as err:
             self.get_logger().warning(f"ignoring joint state: {err}", throttle_duration_sec=2.0)
             return
