@@ -114,6 +114,64 @@ def test_model_shapes_and_the_pusher_moves_by_its_action():
     assert float(edge[0, 0]) == pytest.approx(0.4)
 
 
+def test_propagators_are_the_appendix_layers_over_concatenated_inputs():
+    """Applied as sums of per-input products (the codes' parts computed once), they compute
+    Linear + LeakyReLU over [code, receiver, sender] and Linear + residual + LeakyReLU over
+    [code, incoming], from the same weights, gradients included."""
+    from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
+
+    torch.manual_seed(3)
+    h, nodes, count = 8, 5, 9
+    edge_prop, node_prop = EdgePropagator(h), NodePropagator(h)
+    edge_code, node_code = torch.randn(count, h), torch.randn(nodes, h)
+    effect = torch.randn(nodes, h, requires_grad=True)
+    receivers, senders = torch.randint(0, nodes, (count,)), torch.randint(0, nodes, (count,))
+    act = torch.nn.functional.leaky_relu
+    expected = act(edge_prop.linear(torch.cat([edge_code, effect[receivers], effect[senders]],
+                                              -1)))
+    got = edge_prop(edge_prop.fixed(edge_code), effect, receivers, senders)
+    torch.testing.assert_close(got, expected)
+    zero = act(edge_prop.linear(torch.cat([edge_code, torch.zeros(count, 2 * h)], -1)))
+    torch.testing.assert_close(edge_prop(edge_prop.fixed(edge_code), None, receivers, senders),
+                               zero)
+    incoming = torch.zeros(nodes, h).index_add_(0, receivers, expected)
+    expected_node = act(node_prop.linear(torch.cat([node_code, incoming], -1)) + effect)
+    got_node = node_prop(node_prop.fixed(node_code), effect, got, receivers)
+    torch.testing.assert_close(got_node, expected_node)
+    grad, = torch.autograd.grad(got_node.sum(), effect, retain_graph=True)
+    want, = torch.autograd.grad(expected_node.sum(), effect)
+    torch.testing.assert_close(grad, want)
+
+
+def test_skipping_what_the_pusher_cannot_reach_changes_no_motion():
+    """Scenes where the pusher reaches nothing skip the network, and of the others only the
+    pusher's connected component goes through it (the planner's speed): every object moves
+    as when every scene and node goes through the network, chains of 4 boxes included."""
+    torch.manual_seed(5)
+    model = PropNetDynamics(DynamicsConfig(hidden=32))
+    model.set_normalisation(torch.rand(16), torch.rand(16) + 0.5, torch.rand(6), torch.rand(6))
+    dense = PropNetDynamics(DynamicsConfig(hidden=32, skip_unreached=False))
+    dense.load_state_dict(model.state_dict())
+    b, n = 600, 4
+    poses = torch.zeros(b, n, 7)
+    poses[..., :2] = (torch.rand(b, n, 2) - 0.5) * 0.4
+    poses[..., 2], poses[..., 6] = 0.04, 1.0
+    pusher = torch.cat([(torch.rand(b, 2) - 0.5) * 0.4, torch.full((b, 1), 0.002)], 1)
+    lo, hi = BOX[0].expand(b, n, 3), BOX[1].expand(b, n, 3)
+    action = (torch.rand(b, 2) - 0.5) * 0.6
+    with torch.no_grad():
+        fast, _ = model.step(poses, pusher, action, lo, hi)
+        slow, _ = dense.step(poses, pusher, action, lo, hi)
+        adj = model.graph(poses, pusher, action, lo, hi)[1]
+    moved = (fast - poses).abs().amax(-1) > 1e-6
+    linked = model.linked(adj)
+    active = model.reached(adj).any(1)
+    # The scenes hold all the cases: untouched, some objects left out, 4 in one chain.
+    assert (~active).sum() > 50 and (active & ~linked.all(1)).sum() > 50
+    assert linked[:, :-1].sum(1).eq(n).sum() > 5 and moved.any()
+    torch.testing.assert_close(fast, slow, atol=2e-5, rtol=0)
+
+
 def test_training_keeps_the_windows_where_the_pusher_reaches_an_object():
     poses, _, lo, hi = scene([[0.0, 0.0], [0.0, 0.3]], [0.0, 0.0])
     far, near = [0.3, -0.3], [-0.08, 0.0]   # the second 2 cm from the box's side

@@ -46,5 +46,6 @@ class EdgeEncoder(nn.Module):
                 senders: torch.Tensor) -> torch.Tensor:
         """x (S, F) node inputs over all scenes, offsets (E, 3), receivers/senders (E,) node
         indices into x -> (E, hidden)."""
-        first = self.receiver(x)[receivers] + self.sender(x)[senders] + self.offset(offsets)
+        first = (self.receiver(x).index_select(0, receivers)
+                 + self.sender(x).index_select(0, senders) + self.offset(offsets))
         return self.rest(first)

@@ -96,49 +96,72 @@ class PropNetDynamics(nn.Module):
         feats = node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
         return feats, edges(feats, self.config.edge_margin)
 
-    def motion(self, feats: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+    def motion(self, feats: torch.Tensor, adj: torch.Tensor,
+               keep: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, 6) normalised motion of every object over one action in its heading frame,
-        from the node features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1)."""
+        from the node features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1). ``keep``
+        (B, N + 1): the nodes to compute, a union of connected components (effects travel
+        only along edges, so their motions are the same as from the whole graph); the others'
+        motions are zero."""
         b, m, _ = feats.shape
-        x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1)
-        bi, ri, si = torch.nonzero(adj, as_tuple=True)
+        if keep is None:
+            keep = torch.ones(b, m, dtype=torch.bool)
+        nodes = torch.nonzero(keep.reshape(-1)).squeeze(1)
+        compact = torch.full((b * m,), -1, dtype=torch.long)
+        compact[nodes] = torch.arange(nodes.numel())
+        bi, ri, si = torch.nonzero(adj & keep[:, :, None], as_tuple=True)
         receivers, senders = bi * m + ri, bi * m + si
         positions = feats[..., :3].reshape(b * m, 3)
-        heading = yaw_of(feats[..., 3:7]).reshape(b * m)[receivers]
-        offsets = (positions[receivers] - positions[senders]) / OFFSET_SCALE
-        action = feats[..., 7:9].reshape(b * m, 2)[receivers] / ACTION_SCALE
+        heading = yaw_of(feats[..., 3:7]).reshape(b * m).index_select(0, receivers)
+        offsets = (positions.index_select(0, receivers)
+                   - positions.index_select(0, senders)) / OFFSET_SCALE
+        action = feats[..., 7:9].reshape(b * m, 2).index_select(0, receivers) / ACTION_SCALE
         geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
                               to_heading(action, heading)], -1)
+        receivers, senders = compact[receivers], compact[senders]
+        x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1).index_select(0, nodes)
         node_code = self.node_encoder(x)
         edge_code = self.edge_encoder(x, geometry, receivers, senders)
-        effect = torch.zeros_like(node_code)
+        edge_fixed = self.edge_propagator.fixed(edge_code)
+        node_fixed = self.node_propagator.fixed(node_code)
+        effect = None  # zeros before the first step
         for _ in range(self.config.propagation_steps):
-            edge_effect = self.edge_propagator(edge_code, effect, receivers, senders)
-            effect = self.node_propagator(node_code, effect, edge_effect, receivers)
-        return self.predictor(effect).reshape(b, m, -1)[:, :-1]
+            edge_effect = self.edge_propagator(edge_fixed, effect, receivers, senders)
+            effect = self.node_propagator(node_fixed, effect, edge_effect, receivers)
+        out = self.predictor(effect)
+        full = torch.zeros(b * m, out.shape[1]).index_copy(0, nodes, out)
+        return full.reshape(b, m, -1)[:, :-1]
+
+    def linked(self, adj: torch.Tensor, hops: int | None = None) -> torch.Tensor:
+        """(B, N + 1) nodes joined to the pusher (the last node, included) by a path of at
+        most ``hops`` edges; all hops (None): the pusher's connected component."""
+        a = adj.float()
+        reach = torch.zeros(a.shape[:2])
+        reach[:, -1] = 1.0
+        for _ in range(a.shape[1] - 1 if hops is None else hops):
+            reach = torch.clamp(reach + (a @ reach[..., None])[..., 0], max=1.0)
+        return reach > 0
 
     def reached(self, adj: torch.Tensor) -> torch.Tensor:
         """(B, N) objects joined to the pusher by a path of edges no longer than the number
         of propagation steps: the only ones a push can reach within one action."""
-        a = adj.float()
-        reach = torch.zeros(a.shape[:2])
-        reach[:, -1] = 1.0
-        for _ in range(self.config.propagation_steps):
-            reach = torch.clamp(reach + (a @ reach[..., None])[..., 0], max=1.0)
-        return reach[:, :-1] > 0
+        return self.linked(adj, self.config.propagation_steps)[:, :-1]
 
     def step(self, poses, pusher, action, bbox_min, bbox_max):
         """One action: (B, N, 7) poses and (B, 3) pusher after ``action`` (B, 2). Only the
-        scenes where the pusher reaches some object go through the network."""
+        scenes where the pusher reaches some object go through the network, and of those only
+        the pusher's connected component (the rest cannot move)."""
         feats, adj = self.graph(poses, pusher, action, bbox_min, bbox_max)
         moving = self.reached(adj)
+        keep = None
         if self.config.skip_unreached:
             active = torch.nonzero(moving.any(1)).squeeze(1)
+            keep = self.linked(adj[active])
         else:
             active = torch.arange(poses.shape[0])
         local = torch.zeros(*poses.shape[:2], MOTION_DIMS)
         if active.numel():
-            motion = self.motion(feats[active], adj[active])
+            motion = self.motion(feats[active], adj[active], keep)
             local = local.index_copy(0, active, motion * self.motion_std + self.motion_mean)
         heading = yaw_of(feats[:, :-1, 3:7])          # of the orientation the network saw
         real = from_heading_motion(local, heading) * moving[..., None]
