@@ -165,7 +165,7 @@ class KiloOSF(nn.Module):
     def owners(self, points: torch.Tensor) -> torch.Tensor:
         """The cell code of each object-frame point: network index, EMPTY or SOLID."""
         cell, inside = self.cell_index(points)
-        net = self.cell_net.reshape(-1)[cell]
+        net = self.cell_net.reshape(-1).index_select(0, cell)
         return torch.where(inside, net, torch.full_like(net, EMPTY))
 
     def geometry(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -179,8 +179,8 @@ class KiloOSF(nn.Module):
         have = torch.nonzero(net >= 0).squeeze(1)
         if have.numel() == 0:
             return density, feature, net
-        blocks = Blocks(net[have], self.networks, cfg.block)
-        x = (points[have] - (self.grid_min + self.grid_max) / 2) / self._half_extent
+        blocks = Blocks(net.index_select(0, have), self.networks, cfg.block)
+        x = (points.index_select(0, have) - (self.grid_min + self.grid_max) / 2) / self._half_extent
         h = blocks.pack(frequency_encoding(x, cfg.position_frequencies))
         h = F.relu(self.layer1(h, blocks))
         h = F.relu(self.layer2(h, blocks))
@@ -198,10 +198,12 @@ class KiloOSF(nn.Module):
         have = torch.nonzero(owner >= 0).squeeze(1)
         if have.numel() == 0:
             return rgb
-        blocks = Blocks(owner[have], self.networks, cfg.block)
-        enc = torch.cat([feature[have],
-                         frequency_encoding(view_dirs[have], cfg.direction_frequencies),
-                         frequency_encoding(light_dirs[have], cfg.direction_frequencies)], -1)
+        blocks = Blocks(owner.index_select(0, have), self.networks, cfg.block)
+        enc = torch.cat([feature.index_select(0, have),
+                         frequency_encoding(view_dirs.index_select(0, have),
+                                            cfg.direction_frequencies),
+                         frequency_encoding(light_dirs.index_select(0, have),
+                                            cfg.direction_frequencies)], -1)
         c = F.relu(self.colour_hidden(blocks.pack(enc), blocks))
         return rgb.index_put((have,), torch.sigmoid(blocks.unpack(self.colour_out(c, blocks))))
 

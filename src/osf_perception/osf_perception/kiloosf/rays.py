@@ -57,7 +57,8 @@ def _march(model, occ_flat, voxel_index, origins, dirs, t_start, t_end, step, ch
         t = t_start[sl, None] + ts                                     # (R, S)
         pts = origins[sl, None] + dirs[sl, None] * t[..., None]
         flat, inside = voxel_index(pts.reshape(-1, 3))
-        occupied = (occ_flat[flat] & inside).reshape(t.shape) & (t < t_end[sl, None])
+        occupied = (occ_flat.index_select(0, flat) & inside).reshape(t.shape) & (
+            t < t_end[sl, None])
         first = torch.argmax(occupied.to(torch.uint8), dim=-1)
         t_first = t.gather(1, first[:, None])[:, 0]
         out[sl] = torch.where(occupied.any(-1), t_first, torch.full_like(t_first, float("inf")))
@@ -76,16 +77,19 @@ def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     idx = torch.nonzero(hit).squeeze(1)
     if idx.numel() == 0:
         return out
-    o, d, t0, t1 = origins[idx], dirs[idx], t_near[idx], t_far[idx]
+    o, d = origins.index_select(0, idx), dirs.index_select(0, idx)
+    t0, t1 = t_near.index_select(0, idx), t_far.index_select(0, idx)
     coarse = model.coarse_occupancy().reshape(-1)
     t_c = _march(model, coarse, model.cell_index, o, d, t0, t1, model.cell_size / 2)
     found = torch.nonzero(torch.isfinite(t_c)).squeeze(1)
     fine = model.occupancy.reshape(-1)
-    start = torch.maximum(t_c[found] - model.cell_size, t0[found])
-    window = torch.minimum(start + 4 * model.cell_size, t1[found])
-    t_f = _march(model, fine, model.voxel_index, o[found], d[found], start, window,
-                 model.voxel_size / 2)
-    rest = torch.nonzero(~torch.isfinite(t_f) & (window < t1[found])).squeeze(1)
+    t1_found = t1.index_select(0, found)
+    start = torch.maximum(t_c.index_select(0, found) - model.cell_size,
+                          t0.index_select(0, found))
+    window = torch.minimum(start + 4 * model.cell_size, t1_found)
+    t_f = _march(model, fine, model.voxel_index, o.index_select(0, found),
+                 d.index_select(0, found), start, window, model.voxel_size / 2)
+    rest = torch.nonzero(~torch.isfinite(t_f) & (window < t1_found)).squeeze(1)
     if rest.numel():  # grazing rays that pass the first occupied cells: march on to the end
         sel = found[rest]
         t_f[rest] = _march(model, fine, model.voxel_index, o[sel], d[sel], window[rest],

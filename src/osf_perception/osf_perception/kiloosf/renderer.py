@@ -108,7 +108,7 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
     owner = torch.full((n_rays, n_obj * k), -1, dtype=torch.long)
     local = []
     for i, model in enumerate(models):
-        r, tr = rot[scene, i], trans[scene, i]
+        r, tr = rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
         o, d = _to_object(origins - tr, r), _to_object(dirs, r)
         local.append((r, o, d, first_hit(model, o, d)))
     hits = torch.stack([h[3] for h in local], 1)                  # (R, N)
@@ -123,18 +123,20 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
                                 & (transmittance >= settings.termination)).squeeze(1)
             if sel.numel() == 0:
                 continue
-            t = sample_window(t_hit[sel], model.voxel_size, settings)         # (S, K)
-            pts = o[sel, None] + d[sel, None] * t[..., None]
-            view = (-d[sel])[:, None].expand_as(pts)
+            d_sel = d.index_select(0, sel)
+            t = sample_window(t_hit.index_select(0, sel), model.voxel_size, settings)  # (S, K)
+            pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t[..., None]
+            view = (-d_sel)[:, None].expand_as(pts)
             gain = torch.full((sel.numel(), k), float(light.intensity))
             if light.position is None:
-                l_obj = _to_object(light_dir.expand(sel.numel(), 3), rot_i[sel])
+                l_obj = _to_object(light_dir.expand(sel.numel(), 3), rot_i.index_select(0, sel))
                 l_obj = l_obj[:, None].expand_as(pts)
             else:
-                world = origins[sel, None] + dirs[sel, None] * t[..., None]
+                world = (origins.index_select(0, sel)[:, None]
+                         + dirs.index_select(0, sel)[:, None] * t[..., None])
                 to_light = torch.tensor(light.position, dtype=torch.float32) - world
                 to_light = to_light / to_light.norm(dim=-1, keepdim=True)
-                l_obj = torch.einsum("rij,rki->rkj", rot_i[sel], to_light)
+                l_obj = torch.einsum("rij,rki->rkj", rot_i.index_select(0, sel), to_light)
                 if light.look_at is not None:
                     axis = torch.tensor(light.look_at, dtype=torch.float32) - torch.tensor(
                         light.position, dtype=torch.float32)
@@ -148,9 +150,10 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
                                                      1 - alpha[:, :-1]], 1), 1)
             visible = torch.nonzero(inner.reshape(-1) > settings.colour_threshold).squeeze(1)
             rgb = torch.zeros(alpha.numel(), 3)
-            rgb[visible] = model.scattering(feature[visible], owner_net[visible],
-                                            view.reshape(-1, 3)[visible],
-                                            l_obj.reshape(-1, 3)[visible])
+            rgb[visible] = model.scattering(feature.index_select(0, visible),
+                                            owner_net.index_select(0, visible),
+                                            view.reshape(-1, 3).index_select(0, visible),
+                                            l_obj.reshape(-1, 3).index_select(0, visible))
             rgb = (rgb.reshape(-1, k, 3) * gain[..., None]).clamp(0, 1)
             if settings.shadows and n_obj > 1:
                 rgb = rgb * _shadow(models, i, rot, trans, scene[sel],
@@ -159,7 +162,7 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
             cols = slice(i * k, (i + 1) * k)
             t_all[sel, cols], a_all[sel, cols], c_all[sel, cols] = t, alpha, rgb
             owner[sel, cols] = i
-            transmittance[sel] = transmittance[sel] * torch.prod(1 - alpha, dim=1)
+            transmittance[sel] = transmittance.index_select(0, sel) * torch.prod(1 - alpha, dim=1)
     bg = torch.tensor(settings.background, dtype=torch.float32)
     rgb, acc, per_object, depth = composite(t_all, a_all, c_all, owner, n_obj, bg,
                                             settings.termination)
@@ -180,7 +183,7 @@ def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tens
     for j, other in enumerate(models):
         if j == i:
             continue
-        r, tr = rot[scene, j], trans[scene, j]
+        r, tr = rot[:, j].index_select(0, scene), trans[:, j].index_select(0, scene)
         t = first_hit(other, _to_object(points - tr, r), _to_object(to_light, r))
         blocked |= t < reach
     return torch.where(blocked, torch.full_like(reach, settings.shadow_factor),
@@ -222,7 +225,7 @@ def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
         # Only rays that meet some object's box need the full treatment.
         meets = torch.zeros(o.shape[0], dtype=torch.bool)
         for i, model in enumerate(models):
-            r, tr = rot[scene, i], trans[scene, i]
+            r, tr = rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
             _, _, hit = ray_box(_to_object(o - tr, r), _to_object(d, r), model.grid_min,
                                 model.grid_max)
             meets |= hit
@@ -232,8 +235,9 @@ def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
         flat_labels, flat_depth = labels.reshape(-1), depth.reshape(-1)
         for start in range(0, idx.numel(), settings.chunk):
             sel = idx[start:start + settings.chunk]
-            c, a, lab, dep = render_rays(models, poses, o[sel], d[sel], scene[sel], light,
-                                         settings)
+            c, a, lab, dep = render_rays(models, poses, o.index_select(0, sel),
+                                         d.index_select(0, sel), scene.index_select(0, sel),
+                                         light, settings)
             out_idx = sel + offset
             flat_rgb[out_idx], flat_alpha[out_idx] = c, a
             flat_labels[out_idx], flat_depth[out_idx] = lab, dep

@@ -26,26 +26,30 @@ class Blocks:
         blocks_per_net = (counts + block - 1) // block
         first_block = torch.cumsum(blocks_per_net, 0) - blocks_per_net
         self.num_blocks = int(blocks_per_net.sum())
-        sorted_owner = owner[self.order]
+        sorted_owner = owner.index_select(0, self.order)
         start = torch.cumsum(counts, 0) - counts
-        rank = torch.arange(n, device=owner.device) - start[sorted_owner]
-        self.block_of = first_block[sorted_owner] + rank // block
-        self.slot_of = rank % block
+        rank = torch.arange(n, device=owner.device) - start.index_select(0, sorted_owner)
+        block_of = first_block.index_select(0, sorted_owner) + rank // block
+        flat = block_of * block + rank % block         # each sorted sample's padded slot
+        slots = self.num_blocks * block
+        # Both moves are gathers (index_select, several times faster on CPU than indexing
+        # with a tensor or scattering): pack reads each slot's sample, or the zero row n.
+        self.source = torch.full((slots,), n, dtype=torch.long, device=owner.device)
+        self.source[flat] = self.order
+        self.slot = torch.empty_like(self.order)
+        self.slot[self.order] = flat
         self.block_net = torch.repeat_interleave(
             torch.arange(networks, device=owner.device), blocks_per_net)
         self.block = block
 
     def pack(self, x: torch.Tensor) -> torch.Tensor:
         """(N, D) in sample order -> (blocks, block, D), zero padded."""
-        out = x.new_zeros(self.num_blocks, self.block, x.shape[-1])
-        out[self.block_of, self.slot_of] = x[self.order]
-        return out
+        padded = torch.cat([x, x.new_zeros(1, x.shape[-1])])
+        return padded.index_select(0, self.source).reshape(self.num_blocks, self.block, -1)
 
     def unpack(self, y: torch.Tensor) -> torch.Tensor:
         """(blocks, block, D) -> (N, D) in sample order."""
-        out = y.new_empty(self.n, y.shape[-1])
-        out[self.order] = y[self.block_of, self.slot_of]
-        return out
+        return y.reshape(-1, y.shape[-1]).index_select(0, self.slot)
 
 
 class GroupedLinear(nn.Module):
@@ -60,4 +64,4 @@ class GroupedLinear(nn.Module):
     def forward(self, x: torch.Tensor, blocks: Blocks) -> torch.Tensor:
         """x: (blocks, block, fan_in) -> (blocks, block, fan_out)."""
         net = blocks.block_net
-        return torch.baddbmm(self.bias[net], x, self.weight[net])
+        return torch.baddbmm(self.bias.index_select(0, net), x, self.weight.index_select(0, net))
