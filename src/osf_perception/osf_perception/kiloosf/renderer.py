@@ -87,6 +87,12 @@ def composite(t: torch.Tensor, alpha: torch.Tensor, rgb: torch.Tensor, owner: to
     return colour, acc, per_object, depth
 
 
+def _pose_of(rot: torch.Tensor, trans: torch.Tensor, scene: torch.Tensor, i: int):
+    """Object ``i``'s rotation (R, 3, 3) and translation (R, 3) in each ray's scene, from
+    (B, N, 3, 3) and (B, N, 3)."""
+    return rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
+
+
 def _to_object(vectors: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
     """R^T v for per-ray rotations (R, 3, 3) and vectors (R, 3)."""
     return torch.einsum("rij,ri->rj", rot, vectors)
@@ -108,7 +114,7 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
     owner = torch.full((n_rays, n_obj * k), -1, dtype=torch.long)
     local = []
     for i, model in enumerate(models):
-        r, tr = rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
+        r, tr = _pose_of(rot, trans, scene, i)
         o, d = _to_object(origins - tr, r), _to_object(dirs, r)
         local.append((r, o, d, first_hit(model, o, d)))
     hits = torch.stack([h[3] for h in local], 1)                  # (R, N)
@@ -183,7 +189,7 @@ def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tens
     for j, other in enumerate(models):
         if j == i:
             continue
-        r, tr = rot[:, j].index_select(0, scene), trans[:, j].index_select(0, scene)
+        r, tr = _pose_of(rot, trans, scene, j)
         t = first_hit(other, _to_object(points - tr, r), _to_object(to_light, r))
         blocked |= t < reach
     return torch.where(blocked, torch.full_like(reach, settings.shadow_factor),
@@ -225,7 +231,7 @@ def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
         # Only rays that meet some object's box need the full treatment.
         meets = torch.zeros(o.shape[0], dtype=torch.bool)
         for i, model in enumerate(models):
-            r, tr = rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
+            r, tr = _pose_of(rot, trans, scene, i)
             _, _, hit = ray_box(_to_object(o - tr, r), _to_object(d, r), model.grid_min,
                                 model.grid_max)
             meets |= hit

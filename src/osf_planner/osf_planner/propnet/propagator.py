@@ -5,9 +5,10 @@ action.
 Each propagator's layer is linear in a concatenation of its inputs, so it is applied as the sum
 of one product per input: the parts fed by the codes, which stay the same over the steps, are
 computed once (``fixed``), and the edge layer's parts fed by the node effects are computed per
-node and gathered per edge (``index_select``: on CPU ~7x faster than indexing with a tensor).
-The same functions and weights as the concatenated layers, with
-about a third of their FLOPs when MPPI evaluates 800 scenes at once, and no concatenation."""
+node and gathered per edge (``index_select``: 2.5-7x faster on this CPU than indexing with a
+tensor). The same functions and weights as the concatenated layers, with no concatenation and
+fewer FLOPs: the codes' products once per action instead of once per step, and the effects'
+products per node instead of per edge."""
 
 from __future__ import annotations
 
@@ -16,8 +17,8 @@ from torch import nn
 
 
 def _part(x: torch.Tensor, linear: nn.Linear, start: int, stop: int) -> torch.Tensor:
-    """x times the input columns start:stop of ``linear``'s weight, no bias (a matmul takes
-    the strided slice as it is; F.linear copied it first)."""
+    """x times the input columns start:stop of ``linear``'s weight, no bias (a matmul on the
+    strided slice: measured faster here than F.linear on it)."""
     return x @ linear.weight[:, start:stop].t()
 
 
