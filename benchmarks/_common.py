@@ -73,6 +73,22 @@ def median_time(fn, repeats: int, warmup: int = 1) -> float:
     return statistics.median(times)
 
 
+def alternating_times(fns: dict, repeats: int, warmup: int = 1) -> dict:
+    """Wall times (s) of several ``fns`` (name -> callable) run in turn, ``repeats`` rounds:
+    each round times every one of them, so a slow spell of this noisy machine falls on all.
+    Returns name -> list of times, one per round."""
+    for _ in range(warmup):
+        for fn in fns.values():
+            fn()
+    times = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t)
+    return times
+
+
 def write_results(area: str, figures: dict, notes: dict | None = None) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / f"{area}.json"

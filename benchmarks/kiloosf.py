@@ -10,6 +10,7 @@ Usage: source tools/env.sh && python benchmarks/kiloosf.py [--preset full] [--re
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import median_time, write_results  # noqa: E402
+from _common import alternating_times, median_time, write_results  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECTS = list(TASK_OBJECTS)
@@ -81,12 +82,15 @@ def main() -> None:
 
     fig = {}
     bar = tqdm(total=4, desc="kiloosf benchmark")
-    fig["render_ms_3obj_128"] = 1e3 * median_time(
-        lambda: render_views(models, poses, cams[1:2], light, settings), args.repeats)
-    fig["pybullet_render_ms_3obj_128"] = 1e3 * median_time(
-        lambda: world.render(sim_cams[1], sim_light), args.repeats)
+    times = alternating_times({
+        "ours": lambda: render_views(models, poses, cams[1:2], light, settings),
+        "pybullet": lambda: world.render(sim_cams[1], sim_light)}, args.repeats)
+    fig["render_ms_3obj_128"] = 1e3 * statistics.median(times["ours"])
+    fig["pybullet_render_ms_3obj_128"] = 1e3 * statistics.median(times["pybullet"])
     fig["render_ratio_vs_pybullet"] = (fig["render_ms_3obj_128"]
                                        / fig["pybullet_render_ms_3obj_128"])
+    fig["render_ratio_vs_pybullet_paired_median"] = statistics.median(
+        a / b for a, b in zip(times["ours"], times["pybullet"], strict=True))
     bar.update()
     # Faithfulness of the compositional render against the simulator's labels, every camera.
     ious_rgb, ious_sil = [], []
@@ -130,7 +134,9 @@ def main() -> None:
         "psnr": "mean over objects of the full-image PSNR of 128x128 renders against held-out "
                 "simulator views (novel cameras and lights, white background); "
                 "psnr_heldout_object_pixels_db is the same over object pixels only",
-        "render": "compositional RGB render, 3 objects, one 128x128 camera of the sim rig; "
+        "render": "compositional RGB render, 3 objects, one 128x128 camera of the sim rig, timed "
+                  "in turn with the baseline over the repeats (medians of each; paired: "
+                  "the median of the per-round ratios); "
                   "PyBullet baseline: TinyRenderer, same scene and camera, no shadows",
         "silhouettes": f"{args.candidates} candidate scenes (poses jittered by 1 cm) x 3 cameras "
                        "at 128x128 in one batched call",

@@ -248,3 +248,43 @@ def test_shadow_rays_darken_what_another_object_hides_from_the_light(trained):
     # The front object is lit as before (edge pixels also see a little of the shaded back).
     np.testing.assert_allclose(shaded.rgb[0].numpy()[front_px], plain.rgb[0].numpy()[front_px],
                                atol=0.01)
+
+
+def test_first_hit_finds_where_each_ray_enters_the_occupancy():
+    """Coarse-to-fine marching against a dense reference march, on a shape with a hole, a
+    thin plate and a small cube: every hit is occupied and within half a voxel of the entry,
+    no ray that runs a voxel through the shape is missed, and no ray that misses it hits."""
+    from osf_perception.kiloosf.rays import first_hit
+
+    occ = torch.zeros(64, 32, 16, dtype=torch.bool)
+    occ[4:28, 4:28, 2:14] = True
+    occ[12:20, 12:20, :] = False          # a hole through the block
+    occ[36:60, 2:30, 7] = True            # a plate one voxel thick
+    occ[50:53, 10:13, 1:4] = True         # a cube of 3 voxels
+    model = KiloOSF("shape", (0.0, 0.0, 0.0), (0.16, 0.08, 0.04), occ)
+    voxel = model.voxel_size
+    gen = torch.Generator().manual_seed(3)
+    n = 2000
+    target = torch.rand(n, 3, generator=gen) * torch.tensor([0.16, 0.08, 0.04])
+    origins = target + 0.3 * torch.nn.functional.normalize(torch.randn(n, 3, generator=gen), dim=1)
+    dirs = torch.nn.functional.normalize(target - origins, dim=1)
+    fast = first_hit(model, origins, dirs)
+
+    steps = torch.arange(0.1, 0.5, voxel / 20)
+    inside = model.occupied((origins[:, None] + dirs[:, None] * steps[:, None]).reshape(-1, 3))
+    inside = inside.reshape(n, -1)
+    entered = inside.any(1)
+    t_ref = torch.where(entered, steps[inside.to(torch.uint8).argmax(1)],
+                        torch.full((n,), float("inf")))
+    # Rays that stay inside for at least a voxel after entering: these must not be missed.
+    first = inside.to(torch.uint8).argmax(1)
+    ahead = (first[:, None] + torch.arange(20)).clamp(max=inside.shape[1] - 1)
+    run = inside.gather(1, ahead).all(1) & entered
+
+    hit = torch.isfinite(fast)
+    assert int(run.sum()) > 500 and int((~entered).sum()) > 150
+    assert not hit[~entered].any()
+    assert hit[run].all()
+    assert model.occupied(origins[hit] + dirs[hit] * fast[hit, None]).all()
+    assert (fast[hit] >= t_ref[hit] - voxel / 20).all()
+    assert (fast[run] <= t_ref[run] + voxel / 2 + 1e-6).all()

@@ -110,31 +110,27 @@ class KiloOSF(nn.Module):
         hi = self.grid_min + (idx.max(0).values + 1) * self.voxel_size
         return lo.numpy().astype(np.float64), hi.numpy().astype(np.float64)
 
-    def _grid_index(self, points: torch.Tensor, size: float,
-                    dims: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        ijk = torch.floor((points - self.grid_min) / size).long()
-        inside = ((ijk >= 0) & (ijk < dims)).all(-1)
-        ijk = torch.minimum(ijk.clamp(min=0), dims - 1)
-        return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], inside
+    def occupied(self, points: torch.Tensor, coarse: bool = False) -> torch.Tensor:
+        """Whether object-frame points (N, 3) lie in an occupied voxel; False outside the grid.
+        ``coarse``: in a cell holding an occupied voxel, grown by one cell (a safe first pass for
+        marching)."""
+        if coarse:
+            return self._lookup("coarse", self.occupancy, self.cell_size, False)(points)
+        return self._lookup("fine", self.occupancy, self.voxel_size, False)(points)
 
-    def voxel_index(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(flat occupancy index, inside-grid flag) of object-frame points (N, 3)."""
-        dims = torch.tensor(self.occupancy.shape, device=points.device)
-        return self._grid_index(points, self.voxel_size, dims)
-
-    def cell_index(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(flat cell index, inside-grid flag) of object-frame points (N, 3)."""
-        return self._grid_index(points, self.cell_size, self.cell_dims)
-
-    def coarse_occupancy(self) -> torch.Tensor:
-        """Cells holding any occupied voxel, grown by one cell: a safe first pass for marching."""
-        cached = getattr(self, "_coarse", None)
-        if cached is None or cached[0] is not self.occupancy:
-            per = self.config.occupancy_per_cell
-            occ = F.max_pool3d(self.occupancy.float()[None, None], per, stride=per)
-            grown = F.max_pool3d(occ, 3, stride=1, padding=1)[0, 0] > 0
-            cached = (self.occupancy, grown)
-            self._coarse = cached
+    def _lookup(self, kind: str, source: torch.Tensor, size: float, border) -> GridLookup:
+        """The lookup table of ``kind``, rebuilt when ``source`` (a buffer) was replaced."""
+        cache = self.__dict__.setdefault("_lookups", {})
+        cached = cache.get(kind)
+        if cached is None or cached[0] is not source:
+            if kind == "coarse":
+                per = self.config.occupancy_per_cell
+                occ = F.max_pool3d(source.float()[None, None], per, stride=per)
+                grid = F.max_pool3d(occ, 3, stride=1, padding=1)[0, 0] > 0
+            else:
+                grid = source
+            cached = (source, GridLookup(grid, self.grid_min, size, border))
+            cache[kind] = cached
         return cached[1]
 
     @torch.no_grad()
@@ -164,9 +160,7 @@ class KiloOSF(nn.Module):
     # --- the scattering function ------------------------------------------------------------
     def owners(self, points: torch.Tensor) -> torch.Tensor:
         """The cell code of each object-frame point: network index, EMPTY or SOLID."""
-        cell, inside = self.cell_index(points)
-        net = self.cell_net.reshape(-1).index_select(0, cell)
-        return torch.where(inside, net, torch.full_like(net, EMPTY))
+        return self._lookup("owners", self.cell_net, self.cell_size, EMPTY)(points)
 
     def geometry(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Density (N,) per metre, feature (N, F) and owner (N,) at object-frame points."""
@@ -258,6 +252,28 @@ class KiloOSF(nn.Module):
     def size_bytes(self) -> int:
         return sum(p.numel() * p.element_size() for p in self.parameters()) + \
             self.occupancy.numel() // 8
+
+
+class GridLookup:
+    """Values of a 3D grid at points, ``border`` outside it. The grid is stored with a border
+    of one cell, so clamping a point's cell into the stored grid is the whole inside test: a
+    third of the work of indexing and testing each axis."""
+
+    def __init__(self, grid: torch.Tensor, origin: torch.Tensor, size: float, border):
+        self.grid = grid
+        padded = torch.full(tuple(n + 2 for n in grid.shape), border, dtype=grid.dtype)
+        padded[1:-1, 1:-1, 1:-1] = grid
+        self.values = padded.reshape(-1)
+        self.origin, self.size = origin, size
+        self.top = torch.tensor(padded.shape, dtype=torch.float32) - 1
+        # Flat indices stay exact in float32: grids here hold far under 2^24 cells.
+        self.strides = torch.tensor([padded.shape[1] * padded.shape[2], padded.shape[2], 1],
+                                    dtype=torch.float32)
+
+    def __call__(self, points: torch.Tensor) -> torch.Tensor:
+        ijk = torch.floor((points - self.origin) / self.size).add_(1)
+        ijk = torch.minimum(ijk.clamp_(min=0), self.top).nan_to_num_(0.0)  # NaN: the border
+        return self.values.index_select(0, (ijk @ self.strides).long())
 
 
 def _assign_networks(occupancy: torch.Tensor, per_cell: int) -> torch.Tensor:

@@ -6,6 +6,8 @@ rays are unit-length in the table frame and moved into each object's frame by it
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
@@ -44,8 +46,8 @@ def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lo: torch.Tensor,
     return t_near, t_far, t_far > t_near
 
 
-def _march(model, occ_flat, voxel_index, origins, dirs, t_start, t_end, step, chunk=4096):
-    """First sample (every ``step`` from t_start) that ``voxel_index`` finds occupied; inf if
+def _march(occupied, origins, dirs, t_start, t_end, step, chunk=4096):
+    """First sample (every ``step`` from t_start) that ``occupied`` finds occupied; inf if
     none before t_end."""
     out = torch.full((origins.shape[0],), float("inf"))
     if origins.shape[0] == 0:
@@ -56,12 +58,10 @@ def _march(model, occ_flat, voxel_index, origins, dirs, t_start, t_end, step, ch
         sl = slice(start, start + chunk)
         t = t_start[sl, None] + ts                                     # (R, S)
         pts = origins[sl, None] + dirs[sl, None] * t[..., None]
-        flat, inside = voxel_index(pts.reshape(-1, 3))
-        occupied = (occ_flat.index_select(0, flat) & inside).reshape(t.shape) & (
-            t < t_end[sl, None])
-        first = torch.argmax(occupied.to(torch.uint8), dim=-1)
+        hit = occupied(pts.reshape(-1, 3)).reshape(t.shape) & (t < t_end[sl, None])
+        first = torch.argmax(hit.to(torch.uint8), dim=-1)
         t_first = t.gather(1, first[:, None])[:, 0]
-        out[sl] = torch.where(occupied.any(-1), t_first, torch.full_like(t_first, float("inf")))
+        out[sl] = torch.where(hit.any(-1), t_first, torch.full_like(t_first, float("inf")))
     return out
 
 
@@ -79,20 +79,18 @@ def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
         return out
     o, d = origins.index_select(0, idx), dirs.index_select(0, idx)
     t0, t1 = t_near.index_select(0, idx), t_far.index_select(0, idx)
-    coarse = model.coarse_occupancy().reshape(-1)
-    t_c = _march(model, coarse, model.cell_index, o, d, t0, t1, model.cell_size / 2)
+    t_c = _march(partial(model.occupied, coarse=True), o, d, t0, t1, model.cell_size / 2)
     found = torch.nonzero(torch.isfinite(t_c)).squeeze(1)
-    fine = model.occupancy.reshape(-1)
     t1_found = t1.index_select(0, found)
     start = torch.maximum(t_c.index_select(0, found) - model.cell_size,
                           t0.index_select(0, found))
     window = torch.minimum(start + 4 * model.cell_size, t1_found)
-    t_f = _march(model, fine, model.voxel_index, o.index_select(0, found),
-                 d.index_select(0, found), start, window, model.voxel_size / 2)
+    t_f = _march(model.occupied, o.index_select(0, found), d.index_select(0, found), start,
+                 window, model.voxel_size / 2)
     rest = torch.nonzero(~torch.isfinite(t_f) & (window < t1_found)).squeeze(1)
     if rest.numel():  # grazing rays that pass the first occupied cells: march on to the end
         sel = found[rest]
-        t_f[rest] = _march(model, fine, model.voxel_index, o[sel], d[sel], window[rest],
-                           t1[sel], model.voxel_size / 2)
+        t_f[rest] = _march(model.occupied, o[sel], d[sel], window[rest], t1[sel],
+                           model.voxel_size / 2)
     out[idx[found]] = t_f
     return out

@@ -4,7 +4,8 @@ Every network has the same shape; their weights are stacked along a leading "net
 Samples arrive with the index of the network that owns them. They are sorted by network and cut
 into fixed-size blocks, each block owned by one network, so a layer is a single batched matmul of
 (blocks, block, in) by the blocks' gathered (in, out) weights. Padding is at most one block per
-network in use, whatever the spread of samples over networks.
+network in use, whatever the spread of samples over networks. Padded slots hold a copy of sample
+0: a row of a batched matmul depends only on itself, and padded rows are never unpacked.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ class Blocks:
         flat = block_of * block + rank % block         # each sorted sample's padded slot
         slots = self.num_blocks * block
         # Both moves are gathers (index_select, several times faster on CPU than indexing
-        # with a tensor or scattering): pack reads each slot's sample, or the zero row n.
-        self.source = torch.full((slots,), n, dtype=torch.long, device=owner.device)
+        # with a tensor or scattering): pack reads each slot's sample, padding reads sample 0.
+        self.source = torch.zeros((slots,), dtype=torch.long, device=owner.device)
         self.source[flat] = self.order
         self.slot = torch.empty_like(self.order)
         self.slot[self.order] = flat
@@ -43,9 +44,8 @@ class Blocks:
         self.block = block
 
     def pack(self, x: torch.Tensor) -> torch.Tensor:
-        """(N, D) in sample order -> (blocks, block, D), zero padded."""
-        padded = torch.cat([x, x.new_zeros(1, x.shape[-1])])
-        return padded.index_select(0, self.source).reshape(self.num_blocks, self.block, -1)
+        """(N, D) in sample order -> (blocks, block, D)."""
+        return x.index_select(0, self.source).reshape(self.num_blocks, self.block, -1)
 
     def unpack(self, y: torch.Tensor) -> torch.Tensor:
         """(blocks, block, D) -> (N, D) in sample order."""
