@@ -63,14 +63,7 @@ def machine() -> dict:
 
 def median_time(fn, repeats: int, warmup: int = 1) -> float:
     """Median wall time of ``fn()`` in seconds over ``repeats`` runs."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    return statistics.median(alternating_times({"fn": fn}, repeats, warmup)["fn"])
 
 
 def alternating_times(fns: dict, repeats: int, warmup: int = 1) -> dict:

@@ -288,3 +288,31 @@ def test_first_hit_finds_where_each_ray_enters_the_occupancy():
     assert model.occupied(origins[hit] + dirs[hit] * fast[hit, None]).all()
     assert (fast[hit] >= t_ref[hit] - voxel / 20).all()
     assert (fast[run] <= t_ref[run] + voxel / 2 + 1e-6).all()
+
+
+def test_grid_lookups_equal_indexing_with_an_inside_test():
+    """Occupancy, coarse cells and network owners read through the bordered grids agree with
+    plain floor indexing and a per-axis inside test, at points inside, outside and on no grid."""
+    import torch.nn.functional as F
+
+    gen = torch.Generator().manual_seed(5)
+    occ = torch.rand(64, 32, 16, generator=gen) > 0.6
+    model = KiloOSF("noise", (0.0, 0.0, 0.0), (0.16, 0.08, 0.04), occ)
+    points = torch.rand(20000, 3, generator=gen) * torch.tensor([0.2, 0.12, 0.08]) - 0.02
+    points[:5] = float("nan")
+
+    def reference(grid, size, border):
+        ijk = torch.floor((points - model.grid_min) / size).nan_to_num(-1).long()
+        dims = torch.tensor(grid.shape)
+        inside = ((ijk >= 0) & (ijk < dims)).all(-1)
+        ijk = torch.minimum(ijk.clamp(min=0), dims - 1)
+        value = grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+        return torch.where(inside, value, torch.full_like(value, border))
+
+    grown = F.max_pool3d(F.max_pool3d(occ.float()[None, None], 4, stride=4), 3, stride=1,
+                         padding=1)[0, 0] > 0
+    assert torch.equal(model.occupied(points), reference(occ, model.voxel_size, False))
+    assert torch.equal(model.occupied(points, coarse=True),
+                       reference(grown, model.cell_size, False))
+    assert torch.equal(model.owners(points), reference(model.cell_net, model.cell_size, -1))
+    assert model.occupied(points).any() and not model.occupied(points[:5]).any()

@@ -115,20 +115,26 @@ class KiloOSF(nn.Module):
         ``coarse``: in a cell holding an occupied voxel, grown by one cell (a safe first pass for
         marching)."""
         if coarse:
-            return self._lookup("coarse", self.occupancy, self.cell_size, False)(points)
-        return self._lookup("fine", self.occupancy, self.voxel_size, False)(points)
+            lookup = self._lookup("coarse", self.occupancy, self.cell_size, False,
+                                  self._grown_cells)
+        else:
+            lookup = self._lookup("fine", self.occupancy, self.voxel_size, False)
+        return lookup(points)
 
-    def _lookup(self, kind: str, source: torch.Tensor, size: float, border) -> GridLookup:
-        """The lookup table of ``kind``, rebuilt when ``source`` (a buffer) was replaced."""
+    def _grown_cells(self, occupancy: torch.Tensor) -> torch.Tensor:
+        """Cells holding any occupied voxel, grown by one cell."""
+        per = self.config.occupancy_per_cell
+        occ = F.max_pool3d(occupancy.float()[None, None], per, stride=per)
+        return F.max_pool3d(occ, 3, stride=1, padding=1)[0, 0] > 0
+
+    def _lookup(self, kind: str, source: torch.Tensor, size: float, border,
+                grid_of=None) -> GridLookup:
+        """The lookup table of ``kind`` over ``grid_of(source)`` (or ``source``), rebuilt when
+        ``source`` (a buffer) was replaced."""
         cache = self.__dict__.setdefault("_lookups", {})
         cached = cache.get(kind)
         if cached is None or cached[0] is not source:
-            if kind == "coarse":
-                per = self.config.occupancy_per_cell
-                occ = F.max_pool3d(source.float()[None, None], per, stride=per)
-                grid = F.max_pool3d(occ, 3, stride=1, padding=1)[0, 0] > 0
-            else:
-                grid = source
+            grid = source if grid_of is None else grid_of(source)
             cached = (source, GridLookup(grid, self.grid_min, size, border))
             cache[kind] = cached
         return cached[1]
@@ -260,7 +266,6 @@ class GridLookup:
     third of the work of indexing and testing each axis."""
 
     def __init__(self, grid: torch.Tensor, origin: torch.Tensor, size: float, border):
-        self.grid = grid
         padded = torch.full(tuple(n + 2 for n in grid.shape), border, dtype=grid.dtype)
         padded[1:-1, 1:-1, 1:-1] = grid
         self.values = padded.reshape(-1)
