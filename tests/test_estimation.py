@@ -1,6 +1,7 @@
 """Light and pose estimation by CMA-ES over the shipped quick KiloOSF models, on scenes
 simulated here."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,8 @@ from osf_perception.estimation.light import REAL_LIGHT, SIM_LIGHT, estimate_ligh
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REFINE_MASKS,
+    REST_PRIOR,
+    REST_TOLERANCE,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
     ObservedViews,
@@ -20,6 +23,7 @@ from osf_perception.estimation.pose import (
     params_to_poses,
     refine_estimate,
     score,
+    tilt_off_rest,
     triangulate_masks,
 )
 from osf_perception.kiloosf.renderer import RenderLight, render_views
@@ -273,3 +277,59 @@ def test_real_light_model_recovers_a_known_spotlight(models, scene):
                  np.asarray(truth.position) - centre)
     cos = got @ want / np.linalg.norm(got) / np.linalg.norm(want)
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 10
+
+
+def test_tilt_off_rest_is_zero_on_every_face_and_grows_with_the_tilt():
+    from scipy.spatial.transform import Rotation
+
+    faces = Rotation.from_euler("xy", [[0, 0], [90, 0], [180, 0], [-90, 0], [0, 90], [0, -90]],
+                                degrees=True)
+    yaws = Rotation.from_euler("z", [[0], [33], [150]], degrees=True)
+    resting = np.concatenate([(y * faces).as_quat() for y in yaws])
+    poses = np.concatenate([np.zeros((len(resting), 3)), resting], 1)[None]
+    np.testing.assert_allclose(tilt_off_rest(poses), 0.0, atol=1e-12)
+    tilted = Rotation.from_euler("ZX", [[40, 20], [0, -20], [70, 110]], degrees=True) \
+        .as_quat()
+    poses = np.concatenate([np.zeros((3, 3)), tilted], 1)[:, None]
+    np.testing.assert_allclose(tilt_off_rest(poses)[:, 0], 1 - np.cos(np.radians(20)))
+    np.testing.assert_allclose(tilt_off_rest(poses, np.radians(15))[:, 0],
+                               np.cos(np.radians(15)) - np.cos(np.radians(20)))
+    assert np.all(tilt_off_rest(poses, np.radians(25)) == 0)
+    with pytest.raises(ValueError, match="rest_prior"):
+        PoseSearch(0.01, 16, 8, rest_prior=-1.0)
+
+
+def test_the_rest_prior_keeps_a_tracked_box_level_where_its_masks_cannot_tell_the_tilt():
+    """A loss blind to roll and pitch (a silhouette that barely changes as the can tilts):
+    tracked through 120 small pushes free in 6-DoF, the box ends up tipped onto its side; with
+    the rest prior it stays within a few degrees of its tolerance, and follows them as closely."""
+    from scipy.spatial.transform import Rotation
+
+    class Box:
+        bbox = (np.array([-0.03, -0.05, -0.04]), np.array([0.03, 0.05, 0.04]))
+
+    obs = ObservedViews([], None, np.zeros((1, 2, 2), np.uint8))
+    start = np.array([[0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1.0]])
+
+    def track(rest_prior):
+        poses, tilts, misses = start.copy(), [], []
+        for step in range(1, 121):
+            target = start[0, :3] + [0.002 * step, 0.001 * step, 0.0]
+
+            def loss(candidates, obs, kind, target=target):
+                yaw = Rotation.from_quat(candidates[:, 0, 3:]).as_euler("zyx")[:, 0]
+                return 20 * np.linalg.norm(candidates[:, 0, :3] - target, axis=1) + \
+                    np.abs(yaw)
+
+            search = replace(TRACKING_MASKS, rest_prior=rest_prior)
+            poses = estimate_poses([Box()], obs, search, poses, seed=step, scorer=loss).poses
+            up = Rotation.from_quat(poses[0, 3:]).as_matrix()[2, 2]
+            tilts.append(np.degrees(np.arccos(np.clip(up, -1, 1))))
+            misses.append(np.linalg.norm(poses[0, :3] - target))
+        return np.array(tilts), np.array(misses)
+
+    free_tilt, free_miss = track(0.0)
+    level_tilt, level_miss = track(REST_PRIOR)
+    assert free_tilt.max() > 45
+    assert level_tilt.max() < np.degrees(REST_TOLERANCE) + 5
+    assert level_miss.mean() < 0.004 and level_miss.mean() < 1.5 * free_miss.mean()

@@ -25,6 +25,7 @@
     initial.image_size: 0     # 0 = as observed
     initial.per_object: false # the paper's joint search over all objects
     initial.yaw_sweep: 0
+    initial.rest_prior: 0.0
     refine.enabled: true      # ours: a narrow per-object search after the initial one
     refine.sigma: 0.01
     refine.population: 16
@@ -33,6 +34,7 @@
     refine.image_size: 0
     refine.per_object: true
     refine.yaw_sweep: 24       # ours: yaws tried per object about the refined estimate
+    refine.rest_prior: 3.0    # ours: objects rest on the table (tilts over 10 degrees cost)
     tracking.sigma: 0.01
     tracking.population: 50
     tracking.iterations: 2
@@ -40,6 +42,7 @@
     tracking.image_size: 0
     tracking.per_object: false
     tracking.yaw_sweep: 0
+    tracking.rest_prior: 3.0  # ours; 0 = the appendix's free 6-DoF
     prior.sigma: 0.05         # from a detector's poses on /osf/prior (appendix section 7)
     prior.population: 15
     prior.iterations: 125
@@ -47,5 +50,6 @@
     prior.image_size: 0
     prior.per_object: false
     prior.yaw_sweep: 0
+    prior.rest_prior: 0.0
     light.model: sim          # sim, real or none; light.sigma, .population and .iterations
                               # default by model (sim 0.8 / 50 / 3, real 7.5 / 15 / 50)

@@ -13,6 +13,7 @@ shapes as an oracle.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -44,6 +45,9 @@ class PoseSearch:
     per_object: bool = False        # one CMA-ES run per object in turn, the others held
     yaw_sweep: int = 0              # after the search, try each object at this many yaws over
                                     # half a turn about its estimate; if one wins, search again
+    rest_prior: float = 0.0         # ours: weight of each object's tilt off its nearest resting
+                                    # pose beyond REST_TOLERANCE in the loss (``tilt_off_rest``);
+                                    # 0 = free 6-DoF
 
     def __post_init__(self):
         if self.loss not in LOSSES:
@@ -54,6 +58,8 @@ class PoseSearch:
             raise ValueError(f"image_size must be at least 8 px, got {self.image_size}")
         if self.yaw_sweep < 0 or self.yaw_sweep == 1:
             raise ValueError(f"yaw_sweep is 0 (off) or at least 2 yaws, got {self.yaw_sweep}")
+        if not self.rest_prior >= 0:
+            raise ValueError(f"rest_prior must be 0 (off) or more, got {self.rest_prior}")
 
 
 # Appendix section 3.1 (masks in all frames / masks in the first frame only) and section 7.
@@ -77,6 +83,16 @@ REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", p
 # estimate) returned that start unchanged (``appendix_search_only.objects_moved_from_start``
 # in benchmarks/results/estimation.json); REFINE_MASKS after it does the work, in ~2 s.
 INITIAL_START = replace(INITIAL_MASKS, iterations=0)
+# Ours: the objects rest on the table. Free in 6-DoF, the narrow searches let an object's tilt
+# random-walk where its silhouettes barely change with it (the potted meat can, tilted over 10
+# degrees in half of the closed loop's estimates, never in truth); the planner's dynamics then
+# sees a tipped box. Tilts up to REST_TOLERANCE cost nothing (a model's imperfect shape can fit
+# its masks best a few degrees off, and the planner levels such boxes); beyond it, weighted 3,
+# 20 degrees must buy 0.14 of IoU, 30 degrees 0.36.
+REST_PRIOR = 3.0
+REST_TOLERANCE = math.radians(10)
+REFINE_ON_TABLE = replace(REFINE_MASKS, rest_prior=REST_PRIOR)
+TRACKING_ON_TABLE = replace(TRACKING_MASKS, rest_prior=REST_PRIOR)
 
 
 @dataclass
@@ -158,6 +174,31 @@ def bounds(models) -> np.ndarray:
 
 # A renderer for the search: loss of each candidate scene (P, N, 7) against an observation.
 Scorer = Callable[[np.ndarray, "ObservedViews", str], np.ndarray]
+
+
+def tilt_off_rest(poses: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
+    """(P, N) by how much each object's tilt from its nearest face-down pose exceeds
+    ``tolerance`` (radians), as cos(tolerance) - cos(tilt), for poses (P, N, 7): 0 for a box
+    resting on any of its faces, at any yaw (the tilt's cosine is the largest upward part of
+    its three axes)."""
+    from scipy.spatial.transform import Rotation
+
+    poses = np.asarray(poses, dtype=np.float64)
+    axes = Rotation.from_quat(poses[..., 3:].reshape(-1, 4)).as_matrix()
+    up = np.abs(axes[:, 2, :]).max(-1).reshape(poses.shape[:-1])
+    return np.maximum(0.0, math.cos(tolerance) - up)
+
+
+def _resting(scorer: Scorer, weight: float) -> Scorer:
+    """``scorer`` with each candidate's tilts off rest beyond REST_TOLERANCE added, times
+    ``weight`` in units of the IoU loss (for the mse loss, at the rate ``both`` weighs it)."""
+    if not weight:
+        return scorer
+
+    def rested(poses, obs, loss):
+        scale = weight / MSE_WEIGHT_IN_BOTH if loss == "mse" else weight
+        return scorer(poses, obs, loss) + scale * tilt_off_rest(poses, REST_TOLERANCE).sum(-1)
+    return rested
 
 
 def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
@@ -315,7 +356,7 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
     ``objects``: the indices of the objects searched, the others held (None: all)."""
     n = len(models)
     t0 = time.perf_counter()
-    scorer = scorer or kiloosf_scorer(models, settings)
+    scorer = _resting(scorer or kiloosf_scorer(models, settings), search.rest_prior)
     if search.image_size is not None:
         obs = obs.resized(search.image_size)
     box = bounds(models)

@@ -45,8 +45,8 @@ from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, es
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REAL_FROM_PRIOR,
-    REFINE_MASKS,
-    TRACKING_MASKS,
+    REFINE_ON_TABLE,
+    TRACKING_ON_TABLE,
     ObservedViews,
     PoseEstimate,
     PoseSearch,
@@ -65,8 +65,8 @@ class EstimationError(RuntimeError):
 @dataclass
 class TrackerSettings:
     initial: PoseSearch = INITIAL_START     # INITIAL_MASKS: the appendix's 500 x 10
-    refine: PoseSearch | None = REFINE_MASKS
-    tracking: PoseSearch = TRACKING_MASKS
+    refine: PoseSearch | None = REFINE_ON_TABLE      # REFINE_MASKS: free in 6-DoF
+    tracking: PoseSearch = TRACKING_ON_TABLE         # TRACKING_MASKS: the appendix's
     prior: PoseSearch = REAL_FROM_PRIOR     # from a detector's poses (set_prior)
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0

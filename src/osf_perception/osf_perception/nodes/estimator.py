@@ -35,8 +35,8 @@ from osf_perception.estimation.light import LIGHT_SEARCHES
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REAL_FROM_PRIOR,
-    REFINE_MASKS,
-    TRACKING_MASKS,
+    REFINE_ON_TABLE,
+    TRACKING_ON_TABLE,
     PoseSearch,
 )
 from osf_perception.estimation.tracker import (
@@ -100,6 +100,9 @@ SEARCH_PARAMETERS = {
     "per_object": "one search per object in turn, the others held (else all jointly)",
     "yaw_sweep": "after the search, try each object at this many yaws over half a turn about "
                  "its estimate and search again from a winner; 0 = off",
+    "rest_prior": "weight of each object's tilt off its nearest resting pose beyond 10 "
+                  "degrees in the loss (ours: objects rest on the table); 0 = free 6-DoF "
+                  "(the appendix)",
 }
 LIGHT_PARAMETERS = {
     "sigma": "light search: CMA-ES sigma (default by light.model: sim 0.8, real 7.5)",
@@ -175,8 +178,8 @@ class Estimator(Node):
                          "per-object one (ours; false = the appendix's search only)")
         return s, TrackerSettings(
             initial=search("initial", INITIAL_START),
-            refine=search("refine", REFINE_MASKS) if refine else None,
-            tracking=search("tracking", TRACKING_MASKS), prior=search("prior", REAL_FROM_PRIOR),
+            refine=search("refine", REFINE_ON_TABLE) if refine else None,
+            tracking=search("tracking", TRACKING_ON_TABLE), prior=search("prior", REAL_FROM_PRIOR),
             light=light, seed=s.seed,
             lost_after=s.lost_after or None)
 
