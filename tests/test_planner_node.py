@@ -1,5 +1,6 @@
 """The planner node over ROS, as its installed executable, with the shipped dynamics."""
 
+import re
 import time
 
 import numpy as np
@@ -93,6 +94,11 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             assert np.all(np.isfinite(v)) and np.all(np.linalg.norm(v, axis=1) <= 0.45 + 1e-9)
             assert np.all(np.linalg.norm(v, axis=1) > 0)
             assert truth[-1].step == start.step + 4
+            # Each command was followed by one of the next replan's two MPPI updates, made
+            # from the predicted scene, so the later scenes waited for the other one only.
+            planned = re.findall(r"action (\d) planned in [\d.]+ s \((\d) of 2 updates looked "
+                                 r"ahead\)", p.so_far())
+            assert planned == [("1", "0"), ("2", "1"), ("3", "1"), ("4", "1")], planned
 
             # Cancelling stops the pusher at once.
             handle = send_goal(node, client,

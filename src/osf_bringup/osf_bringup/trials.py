@@ -51,8 +51,11 @@ class TrialResult:
 
 def run_trial(world: World, planner: PushPlanner, goal: np.ndarray,
                 actions: int = EPISODE_ACTIONS,
-                on_step: Callable[[int, float], None] | None = None) -> TrialResult:
-    """Closed loop on ground-truth state: replan from the world's state before every action."""
+                on_step: Callable[[int, float], None] | None = None,
+                look_ahead: bool = False) -> TrialResult:
+    """Closed loop on ground-truth state: replan from the world's state before every action.
+    ``look_ahead``: as the planner node does by default, the planner looks ahead while the world
+    executes (``PushPlanner.look_ahead``, not counted in ``plan_seconds``)."""
     import time
 
     planner.set_goal(goal)
@@ -62,6 +65,8 @@ def run_trial(world: World, planner: PushPlanner, goal: np.ndarray,
         t0 = time.perf_counter()
         v = planner.act(poses[-1], pusher[-1], lo, hi)
         secs.append(time.perf_counter() - t0)
+        if look_ahead:
+            planner.look_ahead()
         executed.append(world.step(v))
         poses.append(world.object_poses())
         pusher.append(world.pusher_position())

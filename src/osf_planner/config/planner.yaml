@@ -13,6 +13,7 @@
     action_limit: 0.3         # m/s per axis
     cost_scale: median        # costs over gamma: (c - min) / (median - min); or range (max - min)
     iterations: 2             # closed loop: MPPI updates per replan (appendix: 1)
+    look_ahead: true          # closed loop: the first while the world executes (ours)
     final_weight: 1.0
     orientation_weight: 0.0   # m of cost per rad
     approach_weight: 0.3      # m of cost per m from the pusher to the push spot

@@ -7,6 +7,13 @@ An approach term (ours) adds the pusher's distance to the spot behind the object
 its goal, on the side away from the goal: from a pusher that starts far off, almost no sampled
 plan touches an object within the horizon, every plan then costs the same and MPPI's weighted
 mean goes nowhere.
+
+Looking ahead (ours): after an action is chosen, the dynamics predict the scene it leads to, and
+``look_ahead`` makes the next replan's first MPPI update from that prediction while the world
+executes the action and perception estimates the result; the replan itself then makes only the
+updates left, from the scene it is given. The updates are the same in number and kind; the
+first starts from the model's guess of the state instead of its estimate, and the time from a
+scene to its command shrinks by one update.
 """
 
 from __future__ import annotations
@@ -93,6 +100,8 @@ class PushPlanner:
         self.cost = cost or CostConfig()
         self.goal: torch.Tensor | None = None
         self.plan: torch.Tensor | None = None
+        self._predicted: tuple | None = None   # the scene the last action leads to, modelled
+        self._looked_ahead = 0                 # updates made from it so far
 
     def set_goal(self, goal_poses) -> None:
         goal = np.asarray(goal_poses, dtype=np.float64)
@@ -100,6 +109,7 @@ class PushPlanner:
             raise PlanningError(f"goal poses must have shape (N, 7), got {goal.shape}")
         self.goal = _checked("goal poses", goal, goal.shape)
         self.mppi.reset()
+        self._predicted, self._looked_ahead = None, 0
 
     @torch.no_grad()
     def improve(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
@@ -125,16 +135,42 @@ class PushPlanner:
         return self.plan
 
     def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
-        """Replan from this scene (``iterations`` MPPI updates) and return the first action
-        (vx, vy), m/s, within bounds; the rest of the plan warm-starts the next call."""
-        limit = self.mppi.config.action_limit
-        for _ in range(self.mppi.config.iterations):
+        """Replan from this scene (``iterations`` MPPI updates, less those ``look_ahead``
+        made) and return the first action (vx, vy), m/s, within bounds; the rest of the plan
+        warm-starts the next call."""
+        c = self.mppi.config
+        for _ in range(max(1, c.iterations - self._looked_ahead)):
             plan = self.improve(poses, pusher, bbox_min, bbox_max)
-        action = plan[0].clamp(-limit, limit).numpy().astype(np.float64)
+        action = plan[0].clamp(-c.action_limit, c.action_limit).numpy().astype(np.float64)
         self.mppi.shift()
         if not np.all(np.isfinite(action)):
             raise PlanningError("the plan holds NaN; not acting")
+        self._predicted = self._predict(poses, pusher, bbox_min, bbox_max, action)
+        self._looked_ahead = 0
         return action
+
+    @property
+    def looked_ahead(self) -> int:
+        """The next replan's updates made so far, from the predicted scene."""
+        return self._looked_ahead
+
+    def look_ahead(self) -> bool:
+        """One of the next replan's updates, from the scene the dynamics predict the last
+        action leads to; False when there is none left to make (no action yet, or all but
+        the one the next scene must get are made)."""
+        if self._predicted is None or self._looked_ahead >= self.mppi.config.iterations - 1:
+            return False
+        self.improve(*self._predicted)
+        self._looked_ahead += 1
+        return True
+
+    @torch.no_grad()
+    def _predict(self, poses, pusher, bbox_min, bbox_max, action) -> tuple:
+        poses, pusher = torch.as_tensor(poses).float(), torch.as_tensor(pusher).float()
+        lo, hi = torch.as_tensor(bbox_min).float(), torch.as_tensor(bbox_max).float()
+        nxt, tip = self.dynamics.step(poses[None], pusher[None],
+                                      torch.as_tensor(action).float()[None], lo[None], hi[None])
+        return nxt[0].double().numpy(), tip[0].double().numpy(), bbox_min, bbox_max
 
     def plan_sequence(self, poses, pusher, bbox_min, bbox_max, iterations: int) -> np.ndarray:
         """The open-loop mode's whole plan (horizon, 2): ``iterations`` MPPI updates from one

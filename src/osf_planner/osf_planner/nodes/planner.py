@@ -57,6 +57,7 @@ class PlannerSettings:
     episode_actions: int = EPISODE_ACTIONS
     position_tolerance: float = 0.0
     torch_threads: int = 1          # see PARAMETERS
+    look_ahead: bool = True         # see PARAMETERS (ours; false: every update after the scene)
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -80,6 +81,10 @@ PARAMETERS = {
     "torch_threads": "torch threads for planning. The executor runs planning on whichever of "
                      "its threads is free, and each such thread brought its own spinning "
                      "OpenMP team: with 2 threads a replan took 2.3 s against 0.8 s with 1",
+    "look_ahead": "closed loop: while waiting for the next scene, make the first of its MPPI "
+                  "updates from the dynamics' prediction of the scene the last action leads "
+                  "to, so the scene itself waits only for the last update (false: all "
+                  "iterations after the scene, as the appendix)",
 }
 MPPI_PARAMETERS = {
     "horizon": "MPPI horizon, actions",
@@ -143,6 +148,7 @@ class Planner(Node):
         self._wait_said = False
         self._inbox: queue.Queue = queue.Queue()
         self._closing = threading.Event()
+        self._look_ahead = None   # the running closed-loop planner's look_ahead, if enabled
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
                                  callback_group=self._group)
@@ -201,6 +207,10 @@ class Planner(Node):
         if ep is not None and ep.done and not self.episode_done.is_set():
             self.episode_done.set()
             self.get_logger().info(f"episode ended: {ep.message}")
+        elif v is not None and self._look_ahead is not None and ep is not None and not ep.done:
+            # While the world executes it and perception estimates the result: the next scene
+            # then waits only for the update left (queued events wait for this one).
+            self._look_ahead()
 
     # --- inputs: callbacks only convert and queue; the planning thread does the rest --------
     def _on_scene(self, msg: SceneState) -> None:
@@ -313,17 +323,20 @@ class Planner(Node):
         if self.settings.mode == "closed_loop":
             planner = PushPlanner(self.dynamics, config, self.cost, self.settings.seed)
             planner.set_goal(goal.poses)
+            self._look_ahead = planner.look_ahead if self.settings.look_ahead else None
 
             def act(poses, pusher, lo, hi, step):
-                t0 = time.perf_counter()
+                t0, ahead = time.perf_counter(), planner.looked_ahead
                 v = planner.act(poses, pusher, lo, hi)
                 self.get_logger().info(f"action {step + 1} planned in "
-                                       f"{time.perf_counter() - t0:.2f} s")
+                                       f"{time.perf_counter() - t0:.2f} s ({ahead} of "
+                                       f"{config.iterations} updates looked ahead)")
                 return v
             return act
         planner = PushPlanner(self.dynamics, replace(config, horizon=max_steps), self.cost,
                               self.settings.seed)
         planner.set_goal(goal.poses)
+        self._look_ahead = None
         plan: list[np.ndarray] = []
 
         def play(poses, pusher, lo, hi, step):
