@@ -16,7 +16,8 @@
     lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
-    torch_threads: 0          # 0 = one per core; 1 where a continuous world renders
+    torch_threads: 1          # 0 = one per core. 1: the planner looks ahead on the other core
+                              # meanwhile (with 0: 0.64 -> 1.44 s per estimate, closed loop)
     overlay_period: 0.0       # s between streamed debug overlays; 0 = only on request
     initial.sigma: 0.2
     initial.population: 500
