@@ -100,8 +100,8 @@ class PushPlanner:
         self.cost = cost or CostConfig()
         self.goal: torch.Tensor | None = None
         self.plan: torch.Tensor | None = None
-        self._predicted: tuple | None = None   # the scene the last action leads to, modelled
-        self._looked_ahead = 0                 # updates made from it so far
+        self._last: tuple | None = None   # the last scene acted on, and its action
+        self._looked_ahead = 0            # updates made since, from the predicted scene
 
     def set_goal(self, goal_poses) -> None:
         goal = np.asarray(goal_poses, dtype=np.float64)
@@ -109,7 +109,7 @@ class PushPlanner:
             raise PlanningError(f"goal poses must have shape (N, 7), got {goal.shape}")
         self.goal = _checked("goal poses", goal, goal.shape)
         self.mppi.reset()
-        self._predicted, self._looked_ahead = None, 0
+        self._last, self._looked_ahead = None, 0
 
     @torch.no_grad()
     def improve(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
@@ -145,8 +145,7 @@ class PushPlanner:
         self.mppi.shift()
         if not np.all(np.isfinite(action)):
             raise PlanningError("the plan holds NaN; not acting")
-        self._predicted = self._predict(poses, pusher, bbox_min, bbox_max, action)
-        self._looked_ahead = 0
+        self._last, self._looked_ahead = (poses, pusher, bbox_min, bbox_max, action), 0
         return action
 
     @property
@@ -158,14 +157,16 @@ class PushPlanner:
         """One of the next replan's updates, from the scene the dynamics predict the last
         action leads to; False when there is none left to make (no action yet, or all but
         the one the next scene must get are made)."""
-        if self._predicted is None or self._looked_ahead >= self.mppi.config.iterations - 1:
+        if self._last is None or self._looked_ahead >= self.mppi.config.iterations - 1:
             return False
-        self.improve(*self._predicted)
+        self.improve(*self._predict(*self._last))
         self._looked_ahead += 1
         return True
 
     @torch.no_grad()
     def _predict(self, poses, pusher, bbox_min, bbox_max, action) -> tuple:
+        """The scene after ``action`` by the dynamics; made here, not in ``act``, so a replan
+        that nobody looks ahead from pays nothing for it."""
         poses, pusher = torch.as_tensor(poses).float(), torch.as_tensor(pusher).float()
         lo, hi = torch.as_tensor(bbox_min).float(), torch.as_tensor(bbox_max).float()
         nxt, tip = self.dynamics.step(poses[None], pusher[None],
