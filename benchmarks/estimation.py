@@ -12,10 +12,12 @@ Per scene (seed fixed by its index): 3 objects placed by the appendix's scene sa
 3. two pushed sequences from that arrangement, the pusher starting behind one object: slow (10
    actions at a random 0.05-0.10 m/s, 1-2 cm each) and as fast as the planner commands (3
    actions at 0.30-0.45 m/s, 6-9 cm each, aimed at the table's centre), each tracked with masks
-   in every frame (TRACKING_MASKS, 50 x 2) and, separately, with masks in the first frame only
-   (TRACKING_APPEARANCE, 500 x 2, appearance MSE over the whole image against renders
-   composited over an empty-table capture), with the estimated light. Beside every tracking
-   error, a tracker that keeps its start (no motion), and the pushed object's error alone.
+   in every frame (the node's TRACKING_ON_TABLE: the appendix's TRACKING_MASKS, 50 x 2, with
+   ours, the rest prior, also in its searches again of strays) and, separately, with masks in
+   the first frame only (TRACKING_APPEARANCE, 500 x 2, appearance MSE over the whole image
+   against renders composited over an empty-table capture), with the estimated light. Beside
+   every tracking error, a tracker that keeps its start (no motion), and the pushed object's
+   error alone.
 4. (part unlabeled) the first estimate from masks without names: the first views at the
    cameras' native size with shadows, background-subtracted as camera_ingest does it (the
    pusher left out), blobs named object_k; the Tracker identifies the objects, then searches;
@@ -63,7 +65,7 @@ from osf_perception.estimation.pose import (
     REAL_FROM_PRIOR,
     REFINE_MASKS,
     TRACKING_APPEARANCE,
-    TRACKING_MASKS,
+    TRACKING_ON_TABLE,
     ObservedViews,
     combine_losses,
     estimate_poses,
@@ -281,7 +283,8 @@ def ours(models, sequences, seed: int, light_dir, objects: list[str] = OBJECTS,
                     "light_s": light.seconds})
         rec.update(appendix_stage(models, obs0, truth0, seed, None))
     after_light = tracker.state
-    modes = (("tracking", TRACKING_MASKS, True), ("tracking_mse", TRACKING_APPEARANCE, False))
+    modes = (("tracking", TRACKING_ON_TABLE, True),
+             ("tracking_mse", TRACKING_APPEARANCE, False))
     for name, seq in sequences.items():
         truths = [t for t, _ in seq["frames"][1:]]
         for mode, search, masks in modes if whole else modes[:1]:
@@ -375,7 +378,7 @@ def oracle(sequences, sim_light, seed: int) -> dict:
         rec.update(appendix_stage(shapes, obs0, truth0, seed, scorer))
         for name, seq in sequences.items():
             frames = seq["frames"]
-            for mode, search, masks in (("tracking", TRACKING_MASKS, True),
+            for mode, search, masks in (("tracking", TRACKING_ON_TABLE, True),
                                         ("tracking_mse", TRACKING_APPEARANCE, False)):
                 poses = [first.poses]
 
@@ -621,7 +624,7 @@ def main() -> None:
     args = parser.parse_args()
     cache = default_cache_dir()
     searches = {"initial": INITIAL_START, "appendix_initial": INITIAL_MASKS,
-                "refine": REFINE_MASKS, "tracking": TRACKING_MASKS,
+                "refine": REFINE_MASKS, "tracking": TRACKING_ON_TABLE,
                 "tracking_mse": TRACKING_APPEARANCE, "prior": REAL_FROM_PRIOR}
 
     def settings_of(objects):

@@ -10,8 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from osf_interfaces.arrays import ViewArrays
 from osf_interfaces.calibration_file import load_calibration
+from osf_perception.estimation import tracker as tracker_module
 from osf_perception.estimation.light import LightSearch
-from osf_perception.estimation.pose import REAL_FROM_PRIOR, PoseSearch
+from osf_perception.estimation.pose import REAL_FROM_PRIOR, PoseSearch, refine_estimate
 from osf_perception.estimation.tracker import Tracker, TrackerSettings, save_poses, saved_poses
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
@@ -57,9 +58,18 @@ def errors(estimate, truth):
     return np.linalg.norm(estimate[:, :3] - truth[:, :3], axis=1)
 
 
-def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig):
+def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig, monkeypatch):
+    """Narrowly first; that search is part of tracking, so it keeps tracking's rest prior
+    (objects rest on the table) while the first estimate's refinement is free."""
     _, observe = rig
+    priors = []
+
+    def refine(*args, **kwargs):
+        priors.append(args[3].rest_prior)
+        return refine_estimate(*args, **kwargs)
+    monkeypatch.setattr(tracker_module, "refine_estimate", refine)
     tracker = Tracker(models, SETTINGS)
+    assert SETTINGS.tracking.rest_prior > 0
     views, truth = observe(31)
     assert errors(tracker.update(views).poses, truth).max() < 0.03
     assert tracker.state.reinitialised == 0
@@ -69,6 +79,7 @@ def test_a_scene_that_changed_under_the_tracker_is_searched_again(models, rig):
     assert errors(result.poses, truth).max() < 0.03
     # found again by the narrow search from the masks' centres, not the initial search
     assert tracker.state.found_narrowly == 1
+    assert priors == [0.0, SETTINGS.tracking.rest_prior]
 
 
 def test_objects_pushed_beyond_trackings_reach_are_followed_without_the_initial_search(

@@ -35,7 +35,7 @@
     refine.image_size: 0
     refine.per_object: true
     refine.yaw_sweep: 24       # ours: yaws tried per object about the refined estimate
-    refine.rest_prior: 3.0    # ours: objects rest on the table (tilts over 10 degrees cost)
+    refine.rest_prior: 0.0    # free: the prior cost the first estimate 0.06 cm (estimation)
     tracking.sigma: 0.01
     tracking.population: 50
     tracking.iterations: 2
@@ -43,7 +43,8 @@
     tracking.image_size: 0
     tracking.per_object: false
     tracking.yaw_sweep: 0
-    tracking.rest_prior: 3.0  # ours; 0 = the appendix's free 6-DoF
+    tracking.rest_prior: 3.0  # ours: objects rest on the table (also in strays' searches);
+                              # 0 = the appendix's free 6-DoF
     prior.sigma: 0.05         # from a detector's poses on /osf/prior (appendix section 7)
     prior.population: 15
     prior.iterations: 125

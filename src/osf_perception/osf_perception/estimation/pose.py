@@ -83,15 +83,16 @@ REFINE_MASKS = PoseSearch(sigma=0.01, population=16, iterations=8, loss="iou", p
 # estimate) returned that start unchanged (``appendix_search_only.objects_moved_from_start``
 # in benchmarks/results/estimation.json); REFINE_MASKS after it does the work, in ~2 s.
 INITIAL_START = replace(INITIAL_MASKS, iterations=0)
-# Ours: the objects rest on the table. Free in 6-DoF, the narrow searches let an object's tilt
-# random-walk where its silhouettes barely change with it (the potted meat can, tilted over 10
-# degrees in half of the closed loop's estimates, never in truth); the planner's dynamics then
+# Ours: the objects rest on the table. Free in 6-DoF, tracking's narrow searches let an object's
+# tilt random-walk where its silhouettes barely change with it (the potted meat can, tilted over
+# 10 degrees in half of the closed loop's estimates, never in truth); the planner's dynamics then
 # sees a tipped box. Tilts up to REST_TOLERANCE cost nothing (a model's imperfect shape can fit
 # its masks best a few degrees off, and the planner levels such boxes); beyond it, weighted 3,
-# 20 degrees must buy 0.14 of IoU, 30 degrees 0.36.
+# 20 degrees must buy 0.14 of IoU, 30 degrees 0.36. Tracking only (with its searches again of
+# strays): in the first estimate's refinement the prior cost 0.06 +- 0.03 cm (estimation
+# benchmark, paired over 20 scenes), and one estimate has no time to random-walk.
 REST_PRIOR = 3.0
 REST_TOLERANCE = math.radians(10)
-REFINE_ON_TABLE = replace(REFINE_MASKS, rest_prior=REST_PRIOR)
 TRACKING_ON_TABLE = replace(TRACKING_MASKS, rest_prior=REST_PRIOR)
 
 

@@ -10,18 +10,18 @@ Ours, for pushes faster than tracking's sigma follows (the planner moves an obje
 per action): each object's tracking starts from its last pose or from that pose moved as its
 masks' triangulated centre moved, whichever matches the masks better; after tracking, an object
 whose (1 - IoU) exceeds half of ``lost_after`` (a good track scores ~0.07) is a stray and gets
-the narrow per-object search (the refinement with its yaw sweep), the others held; an object
-the last initial search itself matched worse than that (a model that fits its masks badly: the
-quick models at 128 px leave ~0.2) is a stray only a quarter of ``lost_after`` above that
-search's loss, or it would be searched again on every update for nothing. The track is
-lost when that leaves an object above ``lost_after`` (the world was reset, a person moved an
-object, a warm start was wrong), unless the last initial search could do no better on its own
-scene; the initial search then runs again on the same observation. A restarted estimator can
-be warm-started from its last published poses (``warm_start``) and so skip the initial search.
-A detector's poses (``set_prior``) start the next estimate instead, as the appendix's real
-images start from PoseCNN's (section 7: 125 iterations x 15 at sigma 0.05, IoU), then the
-refinement. That 7N-D search often tilts an object, so with masks each object's result
-competes with the estimate from its masks alone.
+the narrow per-object search (the refinement with its yaw sweep, and tracking's rest prior),
+the others held; an object the last initial search itself matched worse than that (a model that
+fits its masks badly: the quick models at 128 px leave ~0.2) is a stray only a quarter of
+``lost_after`` above that search's loss, or it would be searched again on every update for
+nothing. The track is lost when that leaves an object above ``lost_after`` (the world was
+reset, a person moved an object, a warm start was wrong), unless the last initial search could
+do no better on its own scene; the initial search then runs again on the same observation. A
+restarted estimator can be warm-started from its last published poses (``warm_start``) and so
+skip the initial search. A detector's poses (``set_prior``) start the next estimate instead, as
+the appendix's real images start from PoseCNN's (section 7: 125 iterations x 15 at sigma 0.05,
+IoU), then the refinement. That 7N-D search often tilts an object, so with masks each object's
+result competes with the estimate from its masks alone.
 
 Masks without names (no view's labels name a configured object: background subtraction's
 ``object_k``) are labelled by object before any search: by ``identify`` where the estimate
@@ -45,7 +45,7 @@ from osf_perception.estimation.light import SIM_LIGHT, LightFit, LightSearch, es
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REAL_FROM_PRIOR,
-    REFINE_ON_TABLE,
+    REFINE_MASKS,
     TRACKING_ON_TABLE,
     ObservedViews,
     PoseEstimate,
@@ -65,8 +65,8 @@ class EstimationError(RuntimeError):
 @dataclass
 class TrackerSettings:
     initial: PoseSearch = INITIAL_START     # INITIAL_MASKS: the appendix's 500 x 10
-    refine: PoseSearch | None = REFINE_ON_TABLE      # REFINE_MASKS: free in 6-DoF
-    tracking: PoseSearch = TRACKING_ON_TABLE         # TRACKING_MASKS: the appendix's
+    refine: PoseSearch | None = REFINE_MASKS         # free in 6-DoF
+    tracking: PoseSearch = TRACKING_ON_TABLE  # TRACKING_MASKS: the appendix's, free
     prior: PoseSearch = REAL_FROM_PRIOR     # from a detector's poses (set_prior)
     light: LightSearch | None = SIM_LIGHT
     seed: int = 0
@@ -305,7 +305,9 @@ class Tracker:
             seen = np.isfinite(centres[:, 0])
             at_centres[seen, :3] = centres[seen]
             start = self._better_per_object(tracked.poses, at_centres, obs)
-            found = refine_estimate(replace(tracked, poses=start), self.models, obs, s.refine,
+            # Part of tracking: its rest prior, not the first estimate's.
+            search = replace(s.refine, rest_prior=s.tracking.rest_prior)
+            found = refine_estimate(replace(tracked, poses=start), self.models, obs, search,
                                     seed=s.seed + self.state.updates, objects=strays)
             # A box found standing where it lies (a warm start across a reset) scored ~0.2
             # per object on average; objects pushed against each other, partly hidden by the

@@ -14,6 +14,7 @@ is logged and the last good estimate kept.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +36,8 @@ from osf_perception.estimation.light import LIGHT_SEARCHES
 from osf_perception.estimation.pose import (
     INITIAL_START,
     REAL_FROM_PRIOR,
-    REFINE_ON_TABLE,
+    REFINE_MASKS,
+    REST_TOLERANCE,
     TRACKING_ON_TABLE,
     PoseSearch,
 )
@@ -100,9 +102,10 @@ SEARCH_PARAMETERS = {
     "per_object": "one search per object in turn, the others held (else all jointly)",
     "yaw_sweep": "after the search, try each object at this many yaws over half a turn about "
                  "its estimate and search again from a winner; 0 = off",
-    "rest_prior": "weight of each object's tilt off its nearest resting pose beyond 10 "
-                  "degrees in the loss (ours: objects rest on the table); 0 = free 6-DoF "
-                  "(the appendix)",
+    "rest_prior": "weight of each object's tilt off its nearest resting pose beyond "
+                  f"{math.degrees(REST_TOLERANCE):g} degrees in the loss (ours: objects rest "
+                  "on the table; tracking's also holds in its searches again of strays); 0 = "
+                  "free 6-DoF (the appendix)",
 }
 LIGHT_PARAMETERS = {
     "sigma": "light search: CMA-ES sigma (default by light.model: sim 0.8, real 7.5)",
@@ -178,7 +181,7 @@ class Estimator(Node):
                          "per-object one (ours; false = the appendix's search only)")
         return s, TrackerSettings(
             initial=search("initial", INITIAL_START),
-            refine=search("refine", REFINE_ON_TABLE) if refine else None,
+            refine=search("refine", REFINE_MASKS) if refine else None,
             tracking=search("tracking", TRACKING_ON_TABLE), prior=search("prior", REAL_FROM_PRIOR),
             light=light, seed=s.seed,
             lost_after=s.lost_after or None)
