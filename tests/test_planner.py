@@ -312,12 +312,14 @@ def test_open_loop_plans_a_whole_bounded_sequence_towards_the_goal(shipped_dynam
 def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_dynamics):
     """After an action the planner makes one of the next replan's two updates from the scene
     the dynamics predict (the box pushed, the pusher moved by the action), and the replan on
-    the scene itself then makes only the one left; without looking ahead it makes both."""
+    the scene itself then makes only the one left, with ``scene_samples`` samples; without
+    looking ahead it makes both with all the samples."""
     model, _ = shipped_dynamics
     poses, pusher, lo, hi = (t[0].numpy() for t in scene([[0.0, 0.0]], [-0.065, 0.0]))
     goal = poses.copy()
     goal[0, 0] += 0.08
-    planner = PushPlanner(model, MPPIConfig(horizon=6, samples=32, iterations=2), seed=0)
+    planner = PushPlanner(model, MPPIConfig(horizon=6, samples=32, iterations=2,
+                                            scene_samples=8), seed=0)
     planner.set_goal(goal)
     planner.mppi.mean[:, 0] = 0.25                  # a plan that pushes the box goalwards
     starts = []
@@ -325,7 +327,7 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
     planner.improve = lambda *scene_: starts.append(scene_) or improve(*scene_)
     assert not planner.look_ahead()                 # nothing to look ahead from yet
     action = planner.act(poses, pusher, lo, hi)
-    assert len(starts) == 2
+    assert len(starts) == 2 and len(planner.mppi.last_costs) == 32
     assert planner.look_ahead() and not planner.look_ahead()   # one update, not the last
     with torch.no_grad():
         expected, tip = model.step(*(torch.as_tensor(a, dtype=torch.float32)[None] for a in (
@@ -336,8 +338,12 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
     np.testing.assert_allclose(moved_tip, tip[0].numpy(), atol=1e-6)
     planner.act(moved, moved_tip, lo, hi)
     assert len(starts) == 4 and starts[3][0] is moved     # only the update left
+    assert len(planner.mppi.last_costs) == 8 and planner.scene_samples == 8
     planner.act(moved, moved_tip, lo, hi)
     assert len(starts) == 6                               # no look-ahead: both updates
+    assert len(planner.mppi.last_costs) == 32
+    with pytest.raises(ValueError, match="scene_samples"):
+        MPPIConfig(scene_samples=1)
 
 
 # The task seeds among 0-9 whose start is within 0.15 m of its goal (0.143, 0.125, 0.149 m; the
@@ -347,10 +353,11 @@ TRUTH_SEEDS = (4, 6, 9)
 
 def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dynamics):
     """The whole planner (the shipped dynamics inside MPPI, replanning every action, looking
-    ahead while the world executes, as the node does) judged on the simulator, not on its own
-    model: final over initial mean error below 0.6 on average over the seeds and below 0.5 in
-    most of them (measured on an AMD EPYC: 0.20, 0.17 and 0.14; without looking ahead 0.14,
-    0.40 and 0.15). A planner that commands zero keeps 1.0 in every seed. The shipped model,
+    ahead while the world executes and then updating from the scene with half the samples, as
+    the node does) judged on the simulator, not on its own model: final over initial mean
+    error below 0.6 on average over the seeds and below 0.5 in most of them (measured on an
+    AMD EPYC: 0.35, 0.66 and 0.34; with all the samples after the scene 0.20, 0.17 and 0.14,
+    without looking ahead 0.14, 0.40 and 0.15). A planner that commands zero keeps 1.0 in every seed. The shipped model,
     not this session's quick one: the bits of a trained model differ across CPUs, and the
     quick model's figures with them (0.19 / 0.24 / 0.91 on one machine, 0.69 / 0.38 / 1.13 on
     another)."""
@@ -359,7 +366,8 @@ def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dy
     with World() as world:
         for seed in TRUTH_SEEDS:
             goal = sample_task(world, seed)
-            planner = PushPlanner(model, MPPIConfig(horizon=20, samples=400), seed=0)
+            planner = PushPlanner(model, MPPIConfig(horizon=20, samples=400, scene_samples=200),
+                                  seed=0)
             result = run_trial(world, planner, goal, actions=30, look_ahead=True)
             ratios.append(result.final_error / result.initial_error)
     print("final over initial error, per seed:", dict(zip(TRUTH_SEEDS, ratios, strict=True)))

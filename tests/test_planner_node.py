@@ -31,7 +31,7 @@ def planner_command(shipped_dynamics):
     _, path = shipped_dynamics
     return [executable("osf_planner", "planner"), "--ros-args",
             "-p", f"model_path:={path}",
-            "-p", "samples:=64", "-p", "horizon:=8"]
+            "-p", "samples:=64", "-p", "horizon:=8", "-p", "scene_samples:=16"]
 
 
 class Commands:
@@ -95,10 +95,12 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             assert np.all(np.linalg.norm(v, axis=1) > 0)
             assert truth[-1].step == start.step + 4
             # Each command was followed by one of the next replan's two MPPI updates, made
-            # from the predicted scene, so the later scenes waited for the other one only.
+            # from the predicted scene, so the later scenes waited for the other one only,
+            # with scene_samples (16 of the 64 samples).
             planned = re.findall(r"action (\d) planned in [\d.]+ s \((\d) of 2 updates looked "
-                                 r"ahead\)", p.so_far())
-            assert planned == [("1", "0"), ("2", "1"), ("3", "1"), ("4", "1")], planned
+                                 r"ahead; (\d+) samples from the scene\)", p.so_far())
+            assert planned == [("1", "0", "64"), ("2", "1", "16"), ("3", "1", "16"),
+                               ("4", "1", "16")], planned
 
             # Cancelling stops the pusher at once.
             handle = send_goal(node, client,

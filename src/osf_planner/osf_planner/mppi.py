@@ -38,6 +38,8 @@ class MPPIConfig:
     cost_scale: str = "median"     # what gamma's costs are divided by: "median" (median - min)
                                    # or "range" (max - min); see MPPI.weights
     iterations: int = 2            # MPPI updates per replan, each from the last's mean (ours)
+    scene_samples: int = 0         # ours: at most this many samples in the updates a replan
+                                   # makes from its scene after one looked ahead; 0 = samples
 
     def __post_init__(self):
         if self.horizon < 1 or self.samples < 2 or self.iterations < 1:
@@ -46,6 +48,9 @@ class MPPIConfig:
             raise ValueError(f"beta must lie in [0, 1), got {self.beta}")
         if self.noise_variance <= 0 or self.gamma <= 0 or self.action_limit <= 0:
             raise ValueError("noise_variance, gamma and action_limit must be positive")
+        if self.scene_samples == 1 or self.scene_samples < 0:
+            raise ValueError(f"scene_samples must be 0 (= samples) or at least 2, got "
+                             f"{self.scene_samples}")
         if self.cost_scale not in ("range", "median"):
             raise ValueError(f"cost_scale must be 'range' or 'median', got {self.cost_scale!r}")
 
@@ -79,11 +84,13 @@ class MPPI:
         self.mean.zero_()
 
     @torch.no_grad()
-    def plan(self, rollout_cost: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
-        """Update and return the mean plan; ``rollout_cost`` maps (S, H, D) actions to (S,)."""
+    def plan(self, rollout_cost: Callable[[torch.Tensor], torch.Tensor],
+             samples: int | None = None) -> torch.Tensor:
+        """Update and return the mean plan from ``samples`` (default the config's) sequences;
+        ``rollout_cost`` maps (S, H, D) actions to (S,)."""
         c = self.config
-        noise = correlated_noise(c.samples, c.horizon, c.action_dims, c.noise_variance, c.beta,
-                                 self.generator)
+        noise = correlated_noise(samples or c.samples, c.horizon, c.action_dims,
+                                 c.noise_variance, c.beta, self.generator)
         actions = (self.mean[None] + noise).clamp(-c.action_limit, c.action_limit)
         actions[0] = self.mean.clamp(-c.action_limit, c.action_limit)  # the plan itself
         costs = rollout_cost(actions)

@@ -13,7 +13,9 @@ Looking ahead (ours): after an action is chosen, the dynamics predict the scene 
 executes the action and perception estimates the result; the replan itself then makes only the
 updates left, from the scene it is given. The updates are the same in number and kind; the
 first starts from the model's guess of the state instead of its estimate, and the time from a
-scene to its command shrinks by one update.
+scene to its command shrinks by one update. Those left may draw fewer samples
+(``scene_samples``): they correct a plan the look-ahead has already improved, and the time an
+update takes is about proportional to its samples.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ class PushPlanner:
         self.plan: torch.Tensor | None = None
         self._last: tuple | None = None   # the last scene acted on, and its action
         self._looked_ahead = 0            # updates made since, from the predicted scene
+        self.scene_samples = 0            # the last replan's samples per update from its scene
 
     def set_goal(self, goal_poses) -> None:
         goal = np.asarray(goal_poses, dtype=np.float64)
@@ -112,15 +115,17 @@ class PushPlanner:
         self._last, self._looked_ahead = None, 0
 
     @torch.no_grad()
-    def improve(self, poses, pusher, bbox_min, bbox_max) -> torch.Tensor:
-        """One MPPI update of the whole plan from this scene, nothing executed; the plan."""
+    def improve(self, poses, pusher, bbox_min, bbox_max,
+                samples: int | None = None) -> torch.Tensor:
+        """One MPPI update of the whole plan from this scene (``samples`` sequences, default
+        the config's), nothing executed; the plan."""
         if self.goal is None:
             raise PlanningError("no goal set")
         n = self.goal.shape[0]
         poses = _checked("object poses", poses, (n, 7))
         pusher = _checked("pusher position", pusher, (3,))
         lo, hi = _checked("bbox_min", bbox_min, (n, 3)), _checked("bbox_max", bbox_max, (n, 3))
-        s = self.mppi.config.samples
+        s = samples or self.mppi.config.samples
 
         target = push_target(poses, self.goal, lo, hi, self.dynamics.config.pusher_radius,
                              self.cost.approach_gap)
@@ -131,16 +136,19 @@ class PushPlanner:
                                                     hi.expand(s, n, 3))
             return goal_cost(predicted, self.goal, self.cost, path, target)
 
-        self.plan = self.mppi.plan(rollout_cost)
+        self.plan = self.mppi.plan(rollout_cost, s)
         return self.plan
 
     def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
         """Replan from this scene (``iterations`` MPPI updates, less those ``look_ahead``
-        made) and return the first action (vx, vy), m/s, within bounds; the rest of the plan
-        warm-starts the next call."""
+        made, then with at most ``scene_samples`` samples) and return the first action
+        (vx, vy), m/s, within bounds; the rest of the plan warm-starts the next call."""
         c = self.mppi.config
+        self.scene_samples = c.samples
+        if self._looked_ahead and c.scene_samples:
+            self.scene_samples = min(c.scene_samples, c.samples)
         for _ in range(max(1, c.iterations - self._looked_ahead)):
-            plan = self.improve(poses, pusher, bbox_min, bbox_max)
+            plan = self.improve(poses, pusher, bbox_min, bbox_max, self.scene_samples)
         action = plan[0].clamp(-c.action_limit, c.action_limit).numpy().astype(np.float64)
         self.mppi.shift()
         if not np.all(np.isfinite(action)):

@@ -95,6 +95,9 @@ MPPI_PARAMETERS = {
     "cost_scale": "gamma's costs are divided by median - min (median) or max - min (range) "
                   "over the samples",
     "iterations": "closed loop: MPPI updates per replan",
+    "scene_samples": "closed loop, looking ahead: at most this many samples in the updates a "
+                     "replan makes from its scene once one was made from the prediction "
+                     "(ours); 0 = samples",
 }
 EPISODE_PARAMETERS = {
     "timing": "lockstep: the world moves one action per command (the simulator); continuous: "
@@ -330,7 +333,8 @@ class Planner(Node):
                 v = planner.act(poses, pusher, lo, hi)
                 self.get_logger().info(f"action {step + 1} planned in "
                                        f"{time.perf_counter() - t0:.2f} s ({ahead} of "
-                                       f"{config.iterations} updates looked ahead)")
+                                       f"{config.iterations} updates looked ahead; "
+                                       f"{planner.scene_samples} samples from the scene)")
                 return v
             return act
         planner = PushPlanner(self.dynamics, replace(config, horizon=max_steps), self.cost,
