@@ -352,15 +352,15 @@ TRUTH_SEEDS = (4, 6, 9)
 
 
 def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dynamics):
-    """The whole planner (the shipped dynamics inside MPPI, replanning every action, looking
-    ahead while the world executes and then updating from the scene with half the samples, as
-    the node does) judged on the simulator, not on its own model: final over initial mean
-    error below 0.6 on average over the seeds and below 0.5 in most of them (measured on an
-    AMD EPYC: 0.35, 0.66 and 0.34; with all the samples after the scene 0.20, 0.17 and 0.14,
-    without looking ahead 0.14, 0.40 and 0.15). A planner that commands zero keeps 1.0 in every seed. The shipped model,
-    not this session's quick one: the bits of a trained model differ across CPUs, and the
-    quick model's figures with them (0.19 / 0.24 / 0.91 on one machine, 0.69 / 0.38 / 1.13 on
-    another)."""
+    """The whole planner (the shipped dynamics inside MPPI, replanning every action, looking ahead
+    while the world executes and then updating from the scene with half the samples, as the
+    node does) judged on the simulator, not on its own model: final over initial mean error
+    below 0.6 on average over the seeds and below 0.5 in most of them (measured on an AMD
+    EPYC: 0.35, 0.66 and 0.34; with all the samples after the scene 0.20, 0.17 and 0.14,
+    without looking ahead 0.14, 0.40 and 0.15). A planner that commands zero keeps 1.0 in
+    every seed. The shipped model, not this session's quick one: the bits of a trained model
+    differ across CPUs, and the quick model's figures with them (0.19 / 0.24 / 0.91 on one
+    machine, 0.69 / 0.38 / 1.13 on another)."""
     model, _ = shipped_dynamics
     ratios = []
     with World() as world:
