@@ -338,7 +338,7 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
     np.testing.assert_allclose(moved_tip, tip[0].numpy(), atol=1e-6)
     planner.act(moved, moved_tip, lo, hi)
     assert len(starts) == 4 and starts[3][0] is moved     # only the update left
-    assert len(planner.mppi.last_costs) == 8 and planner.scene_samples == 8
+    assert len(planner.mppi.last_costs) == 8
     planner.act(moved, moved_tip, lo, hi)
     assert len(starts) == 6                               # no look-ahead: both updates
     assert len(planner.mppi.last_costs) == 32

@@ -104,7 +104,6 @@ class PushPlanner:
         self.plan: torch.Tensor | None = None
         self._last: tuple | None = None   # the last scene acted on, and its action
         self._looked_ahead = 0            # updates made since, from the predicted scene
-        self.scene_samples = 0            # the last replan's samples per update from its scene
 
     def set_goal(self, goal_poses) -> None:
         goal = np.asarray(goal_poses, dtype=np.float64)
@@ -144,11 +143,11 @@ class PushPlanner:
         made, then with at most ``scene_samples`` samples) and return the first action
         (vx, vy), m/s, within bounds; the rest of the plan warm-starts the next call."""
         c = self.mppi.config
-        self.scene_samples = c.samples
+        samples = c.samples
         if self._looked_ahead and c.scene_samples:
-            self.scene_samples = min(c.scene_samples, c.samples)
+            samples = min(c.scene_samples, c.samples)
         for _ in range(max(1, c.iterations - self._looked_ahead)):
-            plan = self.improve(poses, pusher, bbox_min, bbox_max, self.scene_samples)
+            plan = self.improve(poses, pusher, bbox_min, bbox_max, samples)
         action = plan[0].clamp(-c.action_limit, c.action_limit).numpy().astype(np.float64)
         self.mppi.shift()
         if not np.all(np.isfinite(action)):

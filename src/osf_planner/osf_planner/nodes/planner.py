@@ -334,7 +334,8 @@ class Planner(Node):
                 self.get_logger().info(f"action {step + 1} planned in "
                                        f"{time.perf_counter() - t0:.2f} s ({ahead} of "
                                        f"{config.iterations} updates looked ahead; "
-                                       f"{planner.scene_samples} samples from the scene)")
+                                       f"{len(planner.mppi.last_costs)} samples from the "
+                                       f"scene)")
                 return v
             return act
         planner = PushPlanner(self.dynamics, replace(config, horizon=max_steps), self.cost,
