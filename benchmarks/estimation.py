@@ -17,7 +17,8 @@ Per scene (seed fixed by its index): 3 objects placed by the appendix's scene sa
    the first frame only (TRACKING_APPEARANCE, 500 x 2, appearance MSE over the whole image
    against renders composited over an empty-table capture), with the estimated light. Beside
    every tracking error, a tracker that keeps its start (no motion), and the pushed object's
-   error alone.
+   error alone. The masks label the pusher's silhouette ``robot`` where no object shows, as
+   camera_ingest passes them on (the oracle's searches see the same masks).
 4. (part unlabeled) the first estimate from masks without names: the first views at the
    cameras' native size with shadows, background-subtracted as camera_ingest does it (the
    pusher left out), blobs named object_k; the Tracker identifies the objects, then searches;
@@ -66,6 +67,7 @@ from osf_perception.estimation.pose import (
     REFINE_MASKS,
     TRACKING_APPEARANCE,
     TRACKING_ON_TABLE,
+    UNSEEN,
     ObservedViews,
     combine_losses,
     estimate_poses,
@@ -74,7 +76,15 @@ from osf_perception.estimation.pose import (
     refine_estimate,
 )
 from osf_perception.estimation.tracker import Tracker, TrackerSettings
-from osf_perception.ingest import background_mask, pusher_silhouette, resize_view
+from osf_perception.ingest import (
+    PUSHER_LENGTH,
+    PUSHER_RADIUS,
+    ROBOT_LABEL,
+    background_mask,
+    label_robot,
+    pusher_silhouette,
+    resize_view,
+)
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError, model_path
 from osf_perception.kiloosf.renderer import RenderLight
 from osf_sim_bridge.camera import Light, SimCamera
@@ -215,19 +225,33 @@ def simulate_scene(seed: int, steps: int, objects: list[str] = OBJECTS, unlabele
                 if step:
                     world.step(d * speed)
                 renders = [world.render(c, sim_light) for c in sims]
+                labels = robot_hidden(np.stack([r.labels for r in renders]), cams,
+                                      world.pusher_position())
                 frames.append((world.object_poses(), ObservedViews(
-                    cams, np.stack([r.rgb for r in renders]),
-                    np.stack([r.labels for r in renders]), RenderLight(direction=light_dir),
-                    background)))
+                    cams, np.stack([r.rgb for r in renders]), labels,
+                    RenderLight(direction=light_dir), background)))
             sequences[name] = {"frames": frames, "speed": speed}
     return sequences, target, light_dir, sim_light
+
+
+def robot_hidden(labels: np.ndarray, cams: list[CameraArrays], pusher: np.ndarray
+                 ) -> np.ndarray:
+    """The simulator's labels (V, H, W) with the pusher's silhouette UNSEEN where no object
+    shows, as camera_ingest labels the robot in the masks it passes on."""
+    out = labels.copy()
+    for i, cam in enumerate(cams):
+        h, w = labels.shape[1:]
+        robot = pusher_silhouette(cam, w, h, pusher, PUSHER_RADIUS, PUSHER_LENGTH)
+        out[i][robot & (labels[i] == 0)] = UNSEEN
+    return out
 
 
 def background_views(world: World, rig, light_dir) -> list[ViewArrays]:
     """The world's views as the simulated graph's camera_ingest makes them with
     ``mask_source: background``: each calibrated camera at its native size with shadows,
     subtracted from its empty-table capture under the same light (the pusher's silhouette left
-    out, at the ingest's default 1.5 cm x 12 cm), then resized to SIZE; blobs named object_k."""
+    out and labelled robot, at the ingest's default 1.5 cm x 12 cm), then resized to SIZE;
+    blobs named object_k."""
     light = Light(direction=light_dir)
     with World() as empty:
         empty.reset([], np.zeros((0, 7)))
@@ -236,20 +260,26 @@ def background_views(world: World, rig, light_dir) -> list[ViewArrays]:
     for c, capture in zip(rig, captures, strict=True):
         rgb = world.render(SimCamera.from_calibration(c), light).rgb
         h, w = rgb.shape[:2]
-        pusher = pusher_silhouette(c, w, h, world.pusher_position(), 0.015, 0.12)
+        pusher = pusher_silhouette(c, w, h, world.pusher_position(), PUSHER_RADIUS,
+                                   PUSHER_LENGTH)
         blobs = background_mask(rgb, capture, exclude=pusher)
+        blobs, labels = label_robot(blobs, [f"object_{i}" for i in range(1, int(blobs.max())
+                                                                         + 1)], pusher)
         small, mask, intr = resize_view(rgb, blobs, c.intrinsics, SIZE, SIZE)
-        views.append(ViewArrays(c.name, small, mask,
-                                [f"object_{i}" for i in range(1, int(blobs.max()) + 1)],
-                                intr, c.table_from_camera))
+        views.append(ViewArrays(c.name, small, mask, labels, intr, c.table_from_camera))
     return views
 
 
 def views_of(obs: ObservedViews, masks: bool, objects: list[str] = OBJECTS
              ) -> list[ViewArrays]:
-    """The observation as the estimator node receives it (labelled masks, or none)."""
-    return [ViewArrays(c.name, obs.rgb[i], obs.labels[i] if masks else None,
-                       list(objects) if masks else [], c.intrinsics, c.table_from_camera)
+    """The observation as the estimator node receives it (labelled masks with the robot's
+    label, or none)."""
+    robot = len(objects) + 1
+    return [ViewArrays(c.name, obs.rgb[i],
+                       np.where(obs.labels[i] == UNSEEN, robot, obs.labels[i]).astype(np.uint8)
+                       if masks else None,
+                       [*objects, ROBOT_LABEL] if masks else [], c.intrinsics,
+                       c.table_from_camera)
             for i, c in enumerate(obs.cameras)]
 
 
@@ -317,7 +347,7 @@ def unlabeled(models, views: list[ViewArrays], truth: np.ndarray, seed: int) -> 
             "yaw_err_deg": yaw_errors_deg(first.poses, truth).tolist(),
             "named_right": named_right(first.poses, truth).tolist(),
             "s": time.perf_counter() - t0,
-            "blobs_per_view": [int(len(v.labels)) for v in views]}
+            "blobs_per_view": [sum(name != ROBOT_LABEL for name in v.labels) for v in views]}
 
 
 # A detector's poses: each object this far off, in a direction drawn per object, and turned

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
@@ -17,9 +18,12 @@ from osf_perception.estimation.pose import (
     REST_TOLERANCE,
     TRACKING_APPEARANCE,
     TRACKING_MASKS,
+    UNSEEN,
     ObservedViews,
     PoseSearch,
     estimate_poses,
+    image_error,
+    object_iou_losses,
     params_to_poses,
     refine_estimate,
     score,
@@ -145,6 +149,34 @@ def test_tracking_pushes_by_appearance_with_masks_in_the_first_frame_only(models
                                       seed=2).poses)
     assert_followed(tracked, truths, [last] * len(PUSHES))
     world.reset(NAMES, truth0, settle_steps=60)  # as the other tests expect the scene
+
+
+def test_pixels_the_robot_hides_count_for_no_object():
+    """Object 1 rendered whole; its mask cut in half by the pusher in front of it. Observed as
+    the table there, the cut costs half the IoU; observed UNSEEN, nothing. A render that puts
+    object 2 on UNSEEN pixels is not charged for them either, and the appearance error skips
+    them."""
+    pred = torch.zeros((2, 1, 8, 8), dtype=torch.uint8)
+    pred[:, 0, 2:6, 2:6] = 1
+    pred[:, 0, 0:2, 6:8] = 2
+    pred[1, 0, 6:8, 0:2] = 2            # and on pixels the robot hides
+    cut = torch.zeros((1, 8, 8), dtype=torch.uint8)
+    cut[0, 2:6, 2:4] = 1
+    cut[0, 0:2, 6:8] = 2
+    hidden = cut.clone()
+    hidden[0, 2:6, 4:6] = UNSEEN
+    hidden[0, 6:8, 0:2] = UNSEEN
+    plain = object_iou_losses(pred, cut, 2)
+    robot = object_iou_losses(pred, hidden, 2)
+    np.testing.assert_allclose(plain, [[0.5, 0.0], [0.5, 0.5]])
+    np.testing.assert_allclose(robot, [[0.0, 0.0], [0.0, 0.0]])
+
+    rgb = torch.zeros((1, 1, 8, 8, 3))
+    target = np.zeros((1, 8, 8, 3), np.uint8)
+    target[0, 2:6, 4:6] = 255           # the pusher, in front of object 1
+    obs = ObservedViews([], target, hidden.numpy())
+    assert float(image_error(rgb, pred[:1], obs)[0]) == 0.0
+    assert float(image_error(rgb, pred[:1], replace(obs, labels=cut.numpy()))[0]) > 0.1
 
 
 def test_any_renderer_can_score_the_search():

@@ -10,8 +10,23 @@ import pytest
 
 from osf_interfaces.arrays import ViewArrays
 from osf_interfaces.calibration_file import load_calibration
-from osf_perception.estimation.tracker import Tracker, TrackerSettings, unnamed_blobs
-from osf_perception.ingest import background_mask, pusher_silhouette, resize_view
+from osf_perception.estimation.pose import UNSEEN
+from osf_perception.estimation.tracker import (
+    Tracker,
+    TrackerSettings,
+    observation_from_views,
+    unnamed_blobs,
+)
+from osf_perception.ingest import (
+    PUSHER_LENGTH,
+    PUSHER_RADIUS,
+    ROBOT_LABEL,
+    background_mask,
+    label_robot,
+    pusher_silhouette,
+    resize_view,
+)
+from osf_perception.kiloosf.renderer import RenderLight
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.rig import SimRig
 
@@ -30,7 +45,8 @@ def models(shipped_models):
 @pytest.fixture(scope="module")
 def rig():
     """(rig, observe()): the simulated rig at 640x480 with its shadows, and its views as
-    camera_ingest makes them with background masks: blobs named object_k, at 128x128."""
+    camera_ingest makes them with background masks: blobs named object_k and the pusher
+    labelled robot, at 128x128."""
     calib = load_calibration(REPO / "calib" / "sim_default.yaml")
     sim = SimRig([SimCamera.from_calibration(c) for c in calib], light=Light())
     empty = {cam.name: rgb for cam, rgb in sim.empty_table()}
@@ -39,12 +55,12 @@ def rig():
         state, views = sim.state(), []
         for (cam, render), c in zip(sim.observe(), calib, strict=True):
             h, w = render.labels.shape
-            pusher = pusher_silhouette(c, w, h, state.pusher, 0.015, 0.12)
+            pusher = pusher_silhouette(c, w, h, state.pusher, PUSHER_RADIUS, PUSHER_LENGTH)
             blobs = background_mask(render.rgb, empty[cam.name], exclude=pusher)
+            blobs, labels = label_robot(
+                blobs, [f"object_{i}" for i in range(1, int(blobs.max()) + 1)], pusher)
             small, mask, intr = resize_view(render.rgb, blobs, c.intrinsics, 128, 128)
-            views.append(ViewArrays(cam.name, small, mask,
-                                    [f"object_{i}" for i in range(1, int(blobs.max()) + 1)],
-                                    intr, c.table_from_camera))
+            views.append(ViewArrays(cam.name, small, mask, labels, intr, c.table_from_camera))
         return views, state.poses
 
     yield sim, observe
@@ -99,6 +115,12 @@ def test_objects_touching_each_other_are_told_apart(models, rig, seed):
     assert np.linalg.norm(truth[1, :2] - truth[0, :2]) < 0.06     # they touch once settled
     blobs = unnamed_blobs(views, NAMES)
     assert all(b.max() < len(NAMES) for b in blobs), [int(b.max()) for b in blobs]
+    # The pusher is no blob; its pixels stay unseen, for no object.
+    assert any(ROBOT_LABEL in v.labels for v in views)
+    hidden = observation_from_views(views, NAMES, RenderLight(), True).labels == UNSEEN
+    robot = np.stack([v.mask == v.labels.index(ROBOT_LABEL) + 1 if ROBOT_LABEL in v.labels
+                      else np.zeros_like(v.mask, bool) for v in views])
+    assert (hidden == robot).all() and not blobs[robot].any()
     tracker = Tracker(models, SETTINGS)
     result = tracker.update(views)
     assert errors(result.poses, truth).max() < 0.015, errors(result.poses, truth)

@@ -6,12 +6,14 @@ import pytest
 
 from osf_interfaces.arrays import Intrinsics, pose_to_matrix
 from osf_perception.ingest import (
+    ROBOT_LABEL,
     Frame,
     FrameSource,
     IngestError,
     ViewBundler,
     background_mask,
     capsule_silhouette,
+    label_robot,
     pusher_silhouette,
     resize_view,
 )
@@ -54,6 +56,27 @@ def test_background_subtraction_labels_blobs_largest_first():
     frame[30:55, 40:75] = (20, 200, 40)    # large
     labels = background_mask(frame, empty)
     assert labels[40, 50] == 1 and labels[10, 10] == 2 and labels[0, 0] == 0
+
+
+def test_the_robot_is_labelled_where_it_shows_and_no_object_does():
+    mask = np.zeros((6, 8), np.uint8)
+    mask[1:5, 1:4] = 1                  # an object in front of the pusher keeps its pixels
+    mask[1:5, 5:7] = 2
+    robot = np.zeros((6, 8), bool)
+    robot[0:6, 3:6] = True
+    out, labels = label_robot(mask, ["a", "b"], robot)
+    assert labels == ["a", "b", ROBOT_LABEL]
+    assert (out[robot & (mask == 0)] == 3).all() and (out[mask > 0] == mask[mask > 0]).all()
+    assert (out[~robot] == mask[~robot]).all()
+    # A segmenter's own robot label is added to, not doubled.
+    again, labels_again = label_robot(np.where(out == 3, 1, 0).astype(np.uint8),
+                                      [ROBOT_LABEL], robot)
+    assert labels_again == [ROBOT_LABEL] and (again[robot] == 1).all()
+    # The robot out of view (or not known) leaves the mask as it came.
+    same, same_labels = label_robot(mask, ["a", "b"], np.zeros_like(robot))
+    assert same is mask and same_labels == ["a", "b"]
+    with pytest.raises(IngestError, match="robot silhouette is"):
+        label_robot(mask, ["a", "b"], robot[:, :4])
 
 
 def test_the_arms_body_is_kept_out_of_background_masks():

@@ -15,6 +15,7 @@ from osf_interfaces.msg import LightEstimate, Observation, SceneState
 from osf_interfaces.srv import ResetEpisode, SetGoalFromImage
 from osf_perception.estimation.pose import triangulate_masks
 from osf_perception.estimation.tracker import observation_from_views
+from osf_perception.ingest import ROBOT_LABEL
 from osf_perception.kiloosf.renderer import RenderLight
 
 from ros_harness import REPO, NodeProcess, call_service, executable, spin_until
@@ -122,11 +123,17 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
             stamp = conv.time_to_seconds(overlay.header.stamp)
             spin_until(node, lambda: stamp in scene_stamps, 10.0, "the overlay's scene")
 
-            # An observation from the ingest is 3 views at 128x128 with the bridge's masks.
+            # An observation from the ingest is 3 views at 128x128 with the bridge's masks,
+            # the pusher (where /pusher/state puts it) labelled robot where no object shows.
             observation = latest.msgs["/osf/observation"]
             assert [v.camera_name for v in observation.views] == ["cam0", "cam1", "cam2"]
             view = conv.view_to_arrays(observation.views[0])
-            assert view.rgb.shape == (128, 128, 3) and view.labels == NAMES
+            assert view.rgb.shape == (128, 128, 3) and view.labels[:3] == NAMES
+            for v in map(conv.view_to_arrays, observation.views):
+                assert v.labels in (NAMES, [*NAMES, ROBOT_LABEL]), v.labels
+            robot = [v for v in map(conv.view_to_arrays, observation.views)
+                     if ROBOT_LABEL in v.labels]
+            assert robot and all((v.mask == len(NAMES) + 1).sum() >= 5 for v in robot)
 
             # A goal from the observed images: the same inverse rendering, on /osf/goal too.
             answer = call(node, goal_client, SetGoalFromImage.Request(

@@ -8,12 +8,25 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from osf_interfaces.arrays import ViewArrays
+from osf_interfaces.arrays import CameraArrays, ViewArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation import tracker as tracker_module
 from osf_perception.estimation.light import LightSearch
-from osf_perception.estimation.pose import REAL_FROM_PRIOR, PoseSearch, refine_estimate
-from osf_perception.estimation.tracker import Tracker, TrackerSettings, save_poses, saved_poses
+from osf_perception.estimation.pose import (
+    REAL_FROM_PRIOR,
+    PoseSearch,
+    object_losses,
+    refine_estimate,
+)
+from osf_perception.estimation.tracker import (
+    Tracker,
+    TrackerSettings,
+    observation_from_views,
+    save_poses,
+    saved_poses,
+)
+from osf_perception.ingest import PUSHER_LENGTH, PUSHER_RADIUS, label_robot, pusher_silhouette
+from osf_perception.kiloosf.renderer import RenderLight
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
@@ -103,6 +116,51 @@ def test_objects_pushed_beyond_trackings_reach_are_followed_without_the_initial_
         assert errors(estimate, moved).max() < 0.01
         truth = moved
     assert tracker.state.reinitialised == tracker.state.found_narrowly   # no initial search
+
+
+def test_what_the_pusher_hides_of_an_object_counts_against_it_only_unlabelled(models, rig):
+    """The pusher pressed against each object in turn cuts its masks where it stands in front:
+    at the object's true pose its (1 - IoU) rises well above its value with the pusher away,
+    enough for tracking to take it for a stray. With the pusher's silhouette labelled robot,
+    as camera_ingest passes the masks on, the loss at the truth is back near that value."""
+    world, _ = rig
+    cams = [SimCamera.from_calibration(c).scaled(128, 128)
+            for c in load_calibration(REPO / "calib" / "sim_default.yaml")]
+    specs = [object_spec(n) for n in NAMES]
+
+    def loss_at_truth(k, robot):
+        views = []
+        for cam in cams:
+            r = world.render(cam, Light(shadow=False))
+            mask, labels = r.labels.astype(np.uint8), list(NAMES)
+            if robot:
+                silhouette = pusher_silhouette(
+                    CameraArrays(cam.name, cam.intrinsics, cam.table_from_camera), 128, 128,
+                    world.pusher_position(), PUSHER_RADIUS, PUSHER_LENGTH)
+                mask, labels = label_robot(mask, labels, silhouette)
+            views.append(ViewArrays(cam.name, r.rgb, mask, labels, cam.intrinsics,
+                                    cam.table_from_camera))
+        obs = observation_from_views(views, NAMES, RenderLight(), True)
+        return object_losses(models, world.object_poses()[None], obs)[0, k]
+
+    touching, labelled, away = [], [], []
+    for seed in range(4):
+        rng = np.random.default_rng(40 + seed)
+        layout = sample_scene(rng, specs)
+        for k in range(len(NAMES)):
+            heading = rng.uniform(0, 2 * np.pi)
+            d = np.array([np.cos(heading), np.sin(heading)])
+            reach = np.linalg.norm(specs[k].dimensions[:2]) / 2 + 0.02
+            world.reset(NAMES, layout.poses, layout.poses[k, :2] - d * reach)
+            for _ in range(4):
+                world.step(d * 0.05)
+            touching.append(loss_at_truth(k, False))
+            labelled.append(loss_at_truth(k, True))
+            world.reset(NAMES, world.object_poses(), [0.45, 0.45], settle_steps=0)
+            away.append(loss_at_truth(k, False))
+    touching, labelled, away = map(np.mean, (touching, labelled, away))
+    assert touching > away + 0.03, (touching, labelled, away)
+    assert labelled < away + 0.3 * (touching - away), (touching, labelled, away)
 
 
 def test_a_warm_start_tracks_without_the_initial_search(models, rig):

@@ -13,6 +13,7 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from osf_perception.ingest import ROBOT_LABEL
 from osf_viperx.vx300s import JOINT_NAMES, SLEEP_POSE
 
 from ros_harness import REPO, NodeProcess, call_service, executable, python_script, spin_until
@@ -191,7 +192,7 @@ def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
     """pybullet_bridge with pusher:=vx300s plays the robot; the driver pushes with it, and the
     ground truth's pusher is the arm's tip. The driver's /pusher/body is the arm where its
     joints are, and camera_ingest's background masks, which keep it out, hold no blob of the
-    arm: at most the one object in each view."""
+    arm: at most the one object in each view, and the arm labelled robot."""
     from visualization_msgs.msg import MarkerArray
 
     from osf_interfaces import conversions as conv
@@ -234,7 +235,10 @@ def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
             np.testing.assert_allclose(segments, expected[0], atol=0.002)
             np.testing.assert_allclose(radii, expected[1])
             views = [conv.view_to_arrays(v) for v in observations[-1].views]
-            assert all(len(v.labels) <= 1 for v in views), [v.labels for v in views]
+            # The arm is no blob of its own: kept out of the blobs, it is labelled robot.
+            blobs = [[name for name in v.labels if name != ROBOT_LABEL] for v in views]
+            assert all(len(b) <= 1 for b in blobs), [v.labels for v in views]
+            assert any(ROBOT_LABEL in v.labels for v in views), [v.labels for v in views]
             assert bridge_proc.proc.poll() is None and ingest_proc.proc.poll() is None
     finally:
         node.destroy_node()

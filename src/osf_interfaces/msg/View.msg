@@ -11,7 +11,8 @@ sensor_msgs/Image image
 # An empty mask (width = height = 0) means no segmentation is available for this view.
 sensor_msgs/Image mask
 
-# Object name of each non-zero mask value: mask value k is labels[k - 1].
+# Object name of each non-zero mask value: mask value k is labels[k - 1]. The label "robot"
+# marks where the robot shows and no object does: what it hides there is unknown.
 string[] labels
 
 # Intrinsics matching image's width and height (pinhole, K in pixels, D plumb_bob).

@@ -10,9 +10,11 @@
     mask_frames: all          # all, or first (then the estimator tracks by appearance)
     background_dir: ""        # background: <camera>.png empty-table captures; "" = the
                               # latched /cameras/<cam>/background (the pybullet bridge's)
-    pusher_radius: 0.015      # background: the pusher (about /pusher/state) kept out, m
-    pusher_length: 0.12
-    body_margin: 0.01         # background: added to the arm's capsules on /pusher/body, m
+    robot_in_masks: true      # ours: the robot's silhouette labelled "robot" where no object
+                              # shows, counted for no object by the estimator
+    pusher_radius: 0.015      # the pusher's silhouette about /pusher/state (kept out of
+    pusher_length: 0.12       # background masks, labelled robot), m
+    body_margin: 0.01         # added to the arm's capsules on /pusher/body, m
     width: 128                # estimation resolution (appendix section 3)
     height: 128
     stamp_tolerance: 0.05     # s

@@ -17,6 +17,12 @@ import numpy as np
 from osf_interfaces.arrays import CameraArrays, Intrinsics, pose_to_matrix, scale_intrinsics
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+# The mask label of the pixels where the robot (the pusher, the arm's body) shows and no object
+# does: what it hides there is unknown, so the estimator counts those pixels for no object.
+ROBOT_LABEL = "robot"
+# The pusher's silhouette: a cylinder about its reported tip, the simulated one's 1 cm x 10 cm
+# with a margin.
+PUSHER_RADIUS, PUSHER_LENGTH = 0.015, 0.12
 
 
 class IngestError(RuntimeError):
@@ -78,6 +84,27 @@ def background_mask(frame: np.ndarray, empty: np.ndarray, threshold: float = 30.
     for rank, blob in enumerate(order, start=1):
         out[_filled(labels == blob)] = rank
     return out
+
+
+def label_robot(mask: np.ndarray, labels: list[str], robot: np.ndarray
+                ) -> tuple[np.ndarray, list[str]]:
+    """The mask and its labels with ROBOT_LABEL on the pixels of ``robot`` (H, W) bool (the
+    robot's silhouette, where it is known) that show no object; an object seen in front of the
+    robot keeps its pixels, and a segmenter's own robot label is kept and added to."""
+    if robot.shape != mask.shape:
+        raise IngestError(f"robot silhouette is {robot.shape}, mask {mask.shape}")
+    hidden = robot & (mask == 0)
+    if not hidden.any():
+        return mask, labels
+    if ROBOT_LABEL in labels:
+        value, labels = labels.index(ROBOT_LABEL) + 1, list(labels)
+    elif len(labels) >= 255:
+        raise IngestError("a mask holds at most 255 labels; no room for the robot's")
+    else:
+        value, labels = len(labels) + 1, [*labels, ROBOT_LABEL]
+    out = mask.copy()
+    out[hidden] = value
+    return out, labels
 
 
 def _filled(blob: np.ndarray) -> np.ndarray:

@@ -38,6 +38,7 @@ from osf_interfaces.arrays import pose_to_matrix
 from osf_perception.estimation.pose import (
     MSE_WEIGHT_IN_BOTH,
     POSITION_BOUNDS,
+    UNSEEN,
     ObservedViews,
     appearance_loss,
     iou_loss,
@@ -196,7 +197,7 @@ def identify(models, obs: ObservedViews, blobs: np.ndarray,
         renders += r
     top = top[np.argsort(losses[top])][:s.appearance_top]
     if obs.rgb is not None and len(top) > 1:
-        small = replace(obs, labels=foreground.astype(np.uint8)).resized(s.appearance_size)
+        small = replace(obs, labels=_observed(obs, foreground)).resized(s.appearance_size)
         with torch.no_grad():
             mse = appearance_loss(models, scenes[top], small, RenderSettings()).numpy()
         renders += len(top)
@@ -215,8 +216,16 @@ def union_losses(models, scenes: np.ndarray, obs: ObservedViews, foreground: np.
                  ) -> np.ndarray:
     """(P,) 1 - IoU of each scene's rendered union (P, N, 7) against the foreground."""
     union = render_silhouettes(models, scenes, obs.cameras) > 0
-    return iou_loss(union.to(torch.uint8), torch.as_tensor(foreground.astype(np.uint8)),
+    return iou_loss(union.to(torch.uint8), torch.as_tensor(_observed(obs, foreground)),
                     1).numpy().astype(np.float64)
+
+
+def _observed(obs: ObservedViews, foreground: np.ndarray) -> np.ndarray:
+    """(V, H, W) uint8: 1 on the foreground, UNSEEN where the observation has the robot."""
+    out = foreground.astype(np.uint8)
+    if obs.labels is not None:
+        out[obs.labels == UNSEEN] = UNSEEN
+    return out
 
 
 def _settle(models, scene: np.ndarray, obs: ObservedViews, foreground: np.ndarray,

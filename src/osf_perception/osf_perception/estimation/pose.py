@@ -30,6 +30,11 @@ from osf_perception.kiloosf.silhouette import render_silhouettes
 POSITION_BOUNDS = ((-0.5, 0.5), (-0.5, 0.5), (0.0, 0.1))   # appendix section 3.1
 QUATERNION_BOUND = 0.3                                      # appendix section 3.1
 LOSSES = ("iou", "mse", "both")
+# Ours: an observed label for pixels the robot hides (the ingest's ROBOT_LABEL). They count for
+# no object: the pusher pressed against an object cuts its masks, which nearly doubled its
+# (1 - IoU) at its true pose (0.056 -> 0.104 over 24 simulated pushes, full models) and sent 7
+# of the 24 over the bar at which tracking searches an object again.
+UNSEEN = 255
 
 
 @dataclass(frozen=True)
@@ -102,7 +107,8 @@ class ObservedViews:
 
     cameras: list[CameraArrays]
     rgb: np.ndarray | None          # (V, H, W, 3) uint8, or None for masks only
-    labels: np.ndarray | None       # (V, H, W) uint8: k = the k-th object of the estimate
+    labels: np.ndarray | None       # (V, H, W) uint8: k = the k-th object of the estimate,
+                                    # UNSEEN = hidden by the robot
     light: RenderLight = field(default_factory=RenderLight)
     background: np.ndarray | None = None  # (V, H, W, 3) uint8 empty-table captures: renders
                                           # are composited over them and compared everywhere
@@ -211,14 +217,17 @@ def iou_loss(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor
 def object_iou_losses(pred: torch.Tensor, observed: torch.Tensor, n: int) -> torch.Tensor:
     """(P, N) per object (1 - IoU) over all views together. One histogram of (candidate,
     rendered label, observed label) over every pixel gives each candidate's intersections and
-    areas at once."""
+    areas at once; a render's pixels where the observation is UNSEEN count in neither."""
     p_count, m = pred.shape[0], n + 1
-    code = pred.flatten(1).to(torch.int32) * m + observed.flatten().to(torch.int32)[None]
-    code += torch.arange(p_count, dtype=torch.int32)[:, None] * (m * m)
-    counts = torch.bincount(code.flatten(), minlength=p_count * m * m).reshape(p_count, m, m)
+    seen = observed.flatten().to(torch.int32)
+    seen = seen.masked_fill(seen == UNSEEN, m)     # its own column, left out of the areas
+    code = pred.flatten(1).to(torch.int32) * (m + 1) + seen[None]
+    code += torch.arange(p_count, dtype=torch.int32)[:, None] * (m * (m + 1))
+    counts = torch.bincount(code.flatten(), minlength=p_count * m * (m + 1)).reshape(
+        p_count, m, m + 1)
     k = torch.arange(1, m)
     inter = counts[:, k, k].float()
-    union = counts[:, k, :].sum(-1).float() + counts[:, :, k].sum(1).float() - inter
+    union = counts[:, k, :m].sum(-1).float() + counts[:, :, k].sum(1).float() - inter
     return (1 - inter / union.clamp(min=1)).where(union > 0, torch.zeros_like(union))
 
 
@@ -226,15 +235,21 @@ def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: ObservedViews) -> 
     """Appearance MSE per candidate of renders rgb (P, V, H, W, 3) in [0, 1] with their labels.
 
     With an empty-table background the renders are whole images and every pixel counts; without
-    one (the table is not modelled) the pixels that the observation or the render call object."""
+    one (the table is not modelled) the pixels that the observation or the render call object.
+    Pixels the robot hides (UNSEEN) count in neither."""
     target = torch.as_tensor(obs.rgb, dtype=torch.float32) / 255.0
     err = ((rgb - target[None]) ** 2).mean(-1)
-    if obs.background is not None:
+    counted = None
+    if obs.background is None:
+        region = torch.as_tensor(obs.labels > 0) if obs.labels is not None else \
+            torch.ones(target.shape[:3], dtype=torch.bool)
+        counted = region[None] | (labels > 0)
+    if obs.labels is not None and (obs.labels == UNSEEN).any():
+        seen = torch.as_tensor(obs.labels != UNSEEN)[None]
+        counted = seen if counted is None else counted & seen
+    if counted is None:
         return err.flatten(1).mean(1)
-    region = torch.as_tensor(obs.labels > 0) if obs.labels is not None else \
-        torch.ones(target.shape[:3], dtype=torch.bool)
-    both = region[None] | (labels > 0)
-    return (err * both).flatten(1).sum(1) / both.flatten(1).sum(1).clamp(min=1)
+    return (err * counted).flatten(1).sum(1) / counted.flatten(1).sum(1).clamp(min=1)
 
 
 def appearance_loss(models, poses, obs: ObservedViews, settings: RenderSettings) -> torch.Tensor:

@@ -47,6 +47,7 @@ from osf_perception.estimation.pose import (
     REAL_FROM_PRIOR,
     REFINE_MASKS,
     TRACKING_ON_TABLE,
+    UNSEEN,
     ObservedViews,
     PoseEstimate,
     PoseSearch,
@@ -55,6 +56,7 @@ from osf_perception.estimation.pose import (
     refine_estimate,
     triangulate_masks,
 )
+from osf_perception.ingest import ROBOT_LABEL
 from osf_perception.kiloosf.renderer import RenderLight
 
 
@@ -93,7 +95,8 @@ class TrackerState:
 
 
 def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
-    """(V, H, W) labels with value k + 1 for ``names[k]``; None when no view has a mask."""
+    """(V, H, W) labels with value k + 1 for ``names[k]`` and UNSEEN where the robot shows;
+    None when no view has a mask."""
     if all(v.mask is None for v in views):
         return None
     labels = np.zeros(shape, np.uint8)
@@ -103,12 +106,15 @@ def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.nd
         for value, name in enumerate(v.labels, start=1):
             if name in names:
                 labels[i][v.mask == value] = names.index(name) + 1
+            elif name == ROBOT_LABEL:
+                labels[i][v.mask == value] = UNSEEN
     return labels
 
 
 def unnamed_blobs(views: list[ViewArrays], names: list[str]) -> np.ndarray | None:
     """(V, H, W) the views' mask values as blobs when the masks name none of ``names`` (a view
-    without a mask has none); None when they name objects or no view has a mask."""
+    without a mask has none, the robot is none); None when they name objects or no view has a
+    mask."""
     masked = [v for v in views if v.mask is not None]
     if not masked or any(label in names for v in masked for label in v.labels):
         return None
@@ -120,6 +126,8 @@ def unnamed_blobs(views: list[ViewArrays], names: list[str]) -> np.ndarray | Non
                 raise EstimationError(f"{v.camera_name}: mask is {v.mask.shape}, image "
                                       f"{shape[1:]}")
             out[i] = v.mask
+            if ROBOT_LABEL in v.labels:
+                out[i][v.mask == v.labels.index(ROBOT_LABEL) + 1] = 0
     return out
 
 
@@ -321,13 +329,16 @@ class Tracker:
 
     def _named(self, obs: ObservedViews, at: np.ndarray | None) -> ObservedViews:
         """This update's masks without names labelled by object: at the poses ``at`` (N, 7),
-        or, when None, by matching the objects to them from nothing."""
+        or, when None, by matching the objects to them from nothing (the robot's pixels stay
+        UNSEEN)."""
         if at is not None:
-            return replace(obs, labels=label_blobs(self.models, at, obs, self._blobs))
-        found = identify(self.models, obs, self._blobs, seed=self.settings.seed)
-        self.state.identified += 1
-        self._found = found.poses
-        return replace(obs, labels=found.labels)
+            labels = label_blobs(self.models, at, obs, self._blobs)
+        else:
+            found = identify(self.models, obs, self._blobs, seed=self.settings.seed)
+            self.state.identified += 1
+            self._found, labels = found.poses, found.labels
+        return replace(obs, labels=np.where(obs.labels == UNSEEN, UNSEEN, labels)
+                       .astype(np.uint8))
 
     def _stray_bars(self) -> np.ndarray | float:
         """The per-object loss above which a tracked object has left its masks (see the

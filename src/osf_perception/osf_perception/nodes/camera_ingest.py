@@ -7,7 +7,9 @@ against an empty-table capture) and its table-from-camera pose from the calibrat
 are bundled by stamp. Empty-table captures come from ``background_dir`` or, left empty, from
 ``/cameras/<cam>/background`` (latched; the pybullet bridge publishes them); the pusher, where
 ``/pusher/state`` puts it, and the arm's body, as ``/pusher/body`` gives its capsules (the
-ViperX driver's), are kept out of background masks, so they never become objects.
+ViperX driver's), are kept out of background masks, so they never become objects. Ours: where
+they show and no object does, masks of either source label them ``robot`` (``robot_in_masks``),
+so the estimator does not take what they hide for the table.
 With ``mask_frames: first`` masks go out only until the estimator's first /osf/scene (the
 appendix's masks in the first frame; it then tracks by appearance).
 A camera missing past the timeout is reported; the observation goes out without it only if
@@ -32,12 +34,15 @@ from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import CameraCalibration, MaskLabels, Observation, SceneState
 from osf_perception.ingest import (
+    PUSHER_LENGTH,
+    PUSHER_RADIUS,
     Frame,
     FrameSource,
     IngestError,
     ViewBundler,
     background_mask,
     capsule_silhouette,
+    label_robot,
     load_backgrounds,
     pusher_silhouette,
     resize_view,
@@ -59,8 +64,9 @@ class IngestSettings:
     mask_source: str = "topic"
     mask_frames: str = "all"
     background_dir: str = ""        # empty: /cameras/<cam>/background
-    pusher_radius: float = 0.015    # the pusher kept out of background masks (with a margin)
-    pusher_length: float = 0.12
+    robot_in_masks: bool = True     # the robot's silhouette labelled ROBOT_LABEL in masks
+    pusher_radius: float = PUSHER_RADIUS    # the pusher's silhouette (with a margin)
+    pusher_length: float = PUSHER_LENGTH
     body_margin: float = 0.01       # added to the radii of the arm's body on /pusher/body
     width: int = 128                # the appendix's estimation resolution
     height: int = 128
@@ -100,11 +106,15 @@ PARAMETERS = {
                    "appendix's masks in the first frame, then tracking by appearance alone)",
     "background_dir": "background masks: folder of <camera>.png empty-table captures; empty "
                       "= the latched /cameras/<cam>/background images",
-    "pusher_radius": "background masks: radius of the cylinder about /pusher/state kept out of "
-                     "them (the pusher and a margin), m; 0 = none",
-    "pusher_length": "background masks: height of that cylinder above the pusher's tip, m",
-    "body_margin": "background masks: margin added to the capsules of the arm's body on "
-                   "/pusher/body (the ViperX driver's), which are kept out of them, m",
+    "robot_in_masks": "label the robot's silhouette (the pusher's cylinder, the arm's "
+                      "capsules) 'robot' in the masks where no object shows, so the estimator "
+                      "counts what it hides for no object; false = the masks as they come",
+    "pusher_radius": "radius of the cylinder about /pusher/state that is the pusher's "
+                     "silhouette (the pusher and a margin), kept out of background masks and "
+                     "labelled robot, m; 0 = none",
+    "pusher_length": "height of that cylinder above the pusher's tip, m",
+    "body_margin": "margin added to the capsules of the arm's body on /pusher/body (the ViperX "
+                   "driver's), kept out of background masks and labelled robot, m",
     "width": "estimation image width, px",
     "height": "estimation image height, px",
     "stamp_tolerance": "views within this many seconds of each other are one observation",
@@ -143,7 +153,7 @@ class CameraIngest(Node):
                                f"{' (first frame only)' if s.mask_frames == 'first' else ''}")
 
     def _subscribe_masks(self) -> None:
-        """What the masks need: the mask topics, or the empty-table captures and the pusher."""
+        """What the masks need: the mask topics, or the empty-table captures; the robot."""
         s = self.settings
         self.masks: dict[str, dict[tuple[int, int], Image]] = {c: {} for c in s.cameras}
         self.mask_labels: dict[str, dict[tuple[int, int], list[str]]] = {c: {} for c in s.cameras}
@@ -164,6 +174,7 @@ class CameraIngest(Node):
                 self.backgrounds = load_backgrounds(s.background_dir, list(s.cameras))
             else:
                 subscribe_backgrounds(self, s.cameras, self.backgrounds)
+        if s.mask_source == "background" or (s.mask_source == "topic" and s.robot_in_masks):
             self.create_subscription(PointStamped, "/pusher/state", self._on_pusher, 10)
             self.create_subscription(MarkerArray, "/pusher/body", self._on_body, 10)
 
@@ -306,8 +317,8 @@ class CameraIngest(Node):
         self.step += 1
 
     def _robot(self, calib, rgb: np.ndarray, key) -> np.ndarray:
-        """Pixels kept out of a background mask: the pusher and the arm's body, where they
-        were at the frame's stamp."""
+        """The robot's silhouette: the pusher and the arm's body, where they were at the
+        frame's stamp (none where that is not known)."""
         s, (h, w) = self.settings, rgb.shape[:2]
         out = np.zeros((h, w), bool)
         tip = self._at(self.pusher, key)
@@ -329,13 +340,17 @@ class CameraIngest(Node):
                                   "published?)")
             labels = self.mask_labels[cam][key]
             mask = conv.mask_to_numpy(self.masks[cam][key], labels)
+            if s.robot_in_masks:
+                mask, labels = label_robot(mask, labels, self._robot(calib, rgb, key))
         elif s.mask_source == "background":
             if cam not in self.backgrounds:
                 raise IngestError(f"no empty-table capture for {cam} yet (background_dir or "
                                   f"/cameras/{cam}/background)")
-            mask = background_mask(rgb, self.backgrounds[cam], exclude=self._robot(calib, rgb,
-                                                                                   key))
+            robot = self._robot(calib, rgb, key)
+            mask = background_mask(rgb, self.backgrounds[cam], exclude=robot)
             labels = [f"object_{i}" for i in range(1, int(mask.max()) + 1)]
+            if s.robot_in_masks:
+                mask, labels = label_robot(mask, labels, robot)
         small, small_mask, intr = resize_view(rgb, mask, calib.intrinsics, s.width, s.height)
         view = conv.ViewArrays(cam, small, small_mask, labels, intr, calib.table_from_camera)
         return conv.arrays_to_view(view, Header(stamp=header.stamp, frame_id=cam))
