@@ -48,6 +48,11 @@ class Arm:
     def wait_ready(self, timeout=40.0):
         spin_until(self.node, lambda: np.linalg.norm(self.tip() - READY) < 0.002, timeout,
                    "the ready pose")
+        # The driver's state reaching us says nothing of our commands reaching it: a command
+        # sent before discovery matched our publisher to its subscription was lost (the
+        # simulated arm's test under the whole suite's load, its one push never arriving).
+        spin_until(self.node, lambda: self.cmd.get_subscription_count() > 0, timeout,
+                   "the driver subscribed to our commands")
         self.spin_for(0.3)
 
     def spin_for(self, seconds):
