@@ -80,8 +80,7 @@ from osf_perception.ingest import (
     PUSHER_LENGTH,
     PUSHER_RADIUS,
     ROBOT_LABEL,
-    background_mask,
-    label_robot,
+    background_labels,
     pusher_silhouette,
     resize_view,
 )
@@ -262,9 +261,7 @@ def background_views(world: World, rig, light_dir) -> list[ViewArrays]:
         h, w = rgb.shape[:2]
         pusher = pusher_silhouette(c, w, h, world.pusher_position(), PUSHER_RADIUS,
                                    PUSHER_LENGTH)
-        blobs = background_mask(rgb, capture, exclude=pusher)
-        blobs, labels = label_robot(blobs, [f"object_{i}" for i in range(1, int(blobs.max())
-                                                                         + 1)], pusher)
+        blobs, labels = background_labels(rgb, capture, pusher)
         small, mask, intr = resize_view(rgb, blobs, c.intrinsics, SIZE, SIZE)
         views.append(ViewArrays(c.name, small, mask, labels, intr, c.table_from_camera))
     return views

@@ -21,8 +21,8 @@ from osf_perception.ingest import (
     PUSHER_LENGTH,
     PUSHER_RADIUS,
     ROBOT_LABEL,
+    background_labels,
     background_mask,
-    label_robot,
     pusher_silhouette,
     resize_view,
 )
@@ -56,9 +56,7 @@ def rig():
         for (cam, render), c in zip(sim.observe(), calib, strict=True):
             h, w = render.labels.shape
             pusher = pusher_silhouette(c, w, h, state.pusher, PUSHER_RADIUS, PUSHER_LENGTH)
-            blobs = background_mask(render.rgb, empty[cam.name], exclude=pusher)
-            blobs, labels = label_robot(
-                blobs, [f"object_{i}" for i in range(1, int(blobs.max()) + 1)], pusher)
+            blobs, labels = background_labels(render.rgb, empty[cam.name], pusher)
             small, mask, intr = resize_view(render.rgb, blobs, c.intrinsics, 128, 128)
             views.append(ViewArrays(cam.name, small, mask, labels, intr, c.table_from_camera))
         return views, state.poses

@@ -107,6 +107,16 @@ def label_robot(mask: np.ndarray, labels: list[str], robot: np.ndarray
     return out, labels
 
 
+def background_labels(frame: np.ndarray, empty: np.ndarray, robot: np.ndarray,
+                      robot_label: bool = True) -> tuple[np.ndarray, list[str]]:
+    """A background mask and its labels as camera_ingest passes them on: blobs named object_k
+    (largest first), the robot's silhouette ``robot`` (H, W) bool kept out of them and, with
+    ``robot_label``, labelled ROBOT_LABEL where no object shows."""
+    mask = background_mask(frame, empty, exclude=robot)
+    labels = [f"object_{i}" for i in range(1, int(mask.max()) + 1)]
+    return label_robot(mask, labels, robot) if robot_label else (mask, labels)
+
+
 def _filled(blob: np.ndarray) -> np.ndarray:
     """The blob with every hole it encloses (what the border cannot reach) filled."""
     outside = np.pad(~blob, 1, constant_values=True).astype(np.uint8)

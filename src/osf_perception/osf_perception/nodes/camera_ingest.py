@@ -40,7 +40,7 @@ from osf_perception.ingest import (
     FrameSource,
     IngestError,
     ViewBundler,
-    background_mask,
+    background_labels,
     capsule_silhouette,
     label_robot,
     load_backgrounds,
@@ -346,11 +346,8 @@ class CameraIngest(Node):
             if cam not in self.backgrounds:
                 raise IngestError(f"no empty-table capture for {cam} yet (background_dir or "
                                   f"/cameras/{cam}/background)")
-            robot = self._robot(calib, rgb, key)
-            mask = background_mask(rgb, self.backgrounds[cam], exclude=robot)
-            labels = [f"object_{i}" for i in range(1, int(mask.max()) + 1)]
-            if s.robot_in_masks:
-                mask, labels = label_robot(mask, labels, robot)
+            mask, labels = background_labels(rgb, self.backgrounds[cam],
+                                             self._robot(calib, rgb, key), s.robot_in_masks)
         small, small_mask, intr = resize_view(rgb, mask, calib.intrinsics, s.width, s.height)
         view = conv.ViewArrays(cam, small, small_mask, labels, intr, calib.table_from_camera)
         return conv.arrays_to_view(view, Header(stamp=header.stamp, frame_id=cam))
