@@ -101,6 +101,11 @@ class NodeProcess:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+        # OSF_TEST_NODE_LOGS=<folder> keeps each process's output there, to see after a run
+        # where a graph test spent its time.
+        if folder := os.environ.get("OSF_TEST_NODE_LOGS"):
+            name = f"{Path(self.command[0]).name}-{self.proc.pid}.log"
+            (Path(folder) / name).write_text(self.output())
 
 
 def python_script(path: Path, *args) -> list[str]:

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
-from osf_interfaces.arrays import CameraArrays
+from osf_interfaces.arrays import CameraArrays, pose_to_matrix
 from osf_perception.kiloosf.model import KiloOSF
-from osf_perception.kiloosf.rays import pose_rt
 
 
 def _shell(model: KiloOSF) -> torch.Tensor:
@@ -35,20 +35,41 @@ MAX_DEPTH = 100.0      # metres; farther voxels share the last key (int32 keys: 
 @torch.no_grad()
 def _splat_rings(zbuf: torch.Tensor, wide: list, w: int, h: int) -> None:
     """Write each wide voxel's key into the square rings of pixels around its own, out to its
-    reach, keeping the nearest key per pixel."""
-    flat_base, u, v, key, reach = (torch.cat(parts) for parts in zip(*wide, strict=True))
+    reach, keeping the nearest key per pixel. ``zbuf`` is flat, rows of h * w + 1 (the last
+    entry of a row takes the writes that fall outside its image)."""
+    row, u, v, key, reach = (torch.cat(parts) for parts in zip(*wide, strict=True))
+    stride = h * w + 1
     for ring in range(1, MAX_SPLAT + 1):
         sel = reach >= ring
-        flat_base, u, v, key, reach = flat_base[sel], u[sel], v[sel], key[sel], reach[sel]
+        row, u, v, key, reach = row[sel], u[sel], v[sel], key[sel], reach[sel]
+        first = row * stride
         for du in range(-ring, ring + 1):
             for dv in range(-ring, ring + 1):
                 if max(abs(du), abs(dv)) != ring:
                     continue
                 ui, vi = u + du, v + dv
                 ok = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-                zbuf.scatter_reduce_(0, (flat_base + vi * w + ui)[ok], key[ok], reduce="amin")
+                zbuf.scatter_reduce_(0, first + torch.where(ok, vi * w + ui, h * w), key,
+                                     reduce="amin")
 
 
+def _projections(cameras: list[CameraArrays], poses: np.ndarray) -> torch.Tensor:
+    """(B, N, V, 3, 4) pixel-from-object matrices K [R | t] of every object in every scene and
+    camera: one product per point instead of object-to-table, table-to-camera and K."""
+    cam_from_table = np.stack([np.linalg.inv(pose_to_matrix(c.table_from_camera))[:3]
+                               for c in cameras])                                 # (V, 3, 4)
+    pixel_from_table = np.stack([c.intrinsics.k for c in cameras]) @ cam_from_table
+    flat = poses.reshape(-1, 7)
+    table_from_object = np.zeros((len(flat), 4, 4))
+    table_from_object[:, :3, :3] = Rotation.from_quat(flat[:, 3:]).as_matrix()
+    table_from_object[:, :3, 3] = flat[:, :3]
+    table_from_object[:, 3, 3] = 1.0
+    out = pixel_from_table[None] @ table_from_object[:, None]                    # (BN, V, 3, 4)
+    return torch.as_tensor(out.reshape(*poses.shape[:2], len(cameras), 3, 4),
+                           dtype=torch.float32)
+
+
+@torch.no_grad()
 def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays],
                        chunk_scenes: int = 64) -> torch.Tensor:
     """Label images (B, V, H, W) uint8, k = models[k - 1], 0 = background, for poses (B, N, 7)."""
@@ -58,40 +79,43 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
         raise ValueError(f"render_silhouettes needs cameras of one image size, got {sizes}")
     (w, h), b_total, v_count = sizes.pop(), poses.shape[0], len(cameras)
     n = len(models)
-    cam_rot, cam_trans = pose_rt(np.stack([c.table_from_camera for c in cameras]))  # (V,3,3)
-    ks = torch.tensor(np.stack([c.intrinsics.k for c in cameras]), dtype=torch.float32)
+    fx = torch.tensor([c.intrinsics.k[0, 0] for c in cameras], dtype=torch.float32)[:, None]
     shells = [_shell(m) for m in models]
     out = torch.zeros(b_total, v_count, h * w, dtype=torch.uint8)
     empty = torch.iinfo(torch.int32).max
     for start in range(0, b_total, chunk_scenes):
-        rot, trans = pose_rt(poses[start:start + chunk_scenes])       # (B, N, 3, 3)
-        b = rot.shape[0]
-        base = ((torch.arange(b)[:, None, None] * v_count
-                 + torch.arange(v_count)[None, :, None]) * (h * w))
-        zbuf = torch.full((b * v_count * h * w,), empty, dtype=torch.int32)
-        wide = []  # (flat base, u, v, key, reach) of the voxels splatted past their pixel
+        proj = _projections(cameras, poses[start:start + chunk_scenes])   # (B, N, V, 3, 4)
+        b = proj.shape[0]
+        rows = b * v_count
+        # One row per (scene, camera); its last entry takes the points outside the image.
+        zbuf = torch.full((rows, h * w + 1), empty, dtype=torch.int32)
+        wide = []  # (row, u, v, key, reach) of the voxels splatted past their pixel
         for i, (model, pts) in enumerate(zip(models, shells, strict=True)):
-            world = torch.einsum("bij,pj->bpi", rot[:, i], pts) + trans[:, i, None]  # (B,P,3)
-            cam = torch.einsum("vji,bvpj->bvpi", cam_rot,
-                               world[:, None] - cam_trans[None, :, None])           # (B,V,P,3)
-            z = cam[..., 2]
+            m = proj[:, i].reshape(rows * 3, 4)
+            uvz = torch.addmm(m[:, 3:], m[:, :3], pts.T).view(rows, 3, -1)      # (rows, 3, P)
+            z = uvz[:, 2]
             zc = z.clamp(min=1e-3)
-            fx, fy = ks[None, :, None, 0, 0], ks[None, :, None, 1, 1]
-            u = torch.round(fx * cam[..., 0] / zc + ks[None, :, None, 0, 2]).long()
-            v = torch.round(fy * cam[..., 1] / zc + ks[None, :, None, 1, 2]).long()
+            inv = zc.reciprocal()
+            u, v = torch.round(uvz[:, 0] * inv), torch.round(uvz[:, 1] * inv)
             key = (zc.clamp(max=MAX_DEPTH) / DEPTH_STEP).int() * (n + 1) + (i + 1)
             front = z > 1e-3
             ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-            zbuf.scatter_reduce_(0, (base + v * w + u)[ok], key[ok], reduce="amin")
-            # How many pixels each voxel spans where it is: its splat radius (mostly 0).
-            reach = torch.ceil(fx * model.voxel_size / zc / 2 - 0.5).clamp(0, MAX_SPLAT)
-            splat = front & (reach > 0) & (u >= -MAX_SPLAT) & (u < w + MAX_SPLAT) \
+            # Exact in float32 up to 2^24 pixels an image.
+            pixel = torch.where(ok, v * w + u, h * w).long()
+            zbuf.scatter_reduce_(1, pixel, key, reduce="amin")
+            # A voxel nearer than fx * its size spans more than a pixel where it is: it is
+            # splatted out to its reach (mostly none at the search's resolutions).
+            span = fx.repeat(b, 1) * model.voxel_size
+            splat = front & (zc < span) & (u >= -MAX_SPLAT) & (u < w + MAX_SPLAT) \
                 & (v >= -MAX_SPLAT) & (v < h + MAX_SPLAT)
             if bool(splat.any()):
-                wide.append((base.expand_as(u)[splat], u[splat], v[splat], key[splat],
-                             reach[splat]))
+                row = torch.arange(rows)[:, None].expand_as(u)[splat]
+                reach = torch.ceil(span.expand_as(u)[splat] / zc[splat] / 2 - 0.5) \
+                    .clamp(0, MAX_SPLAT)
+                wide.append((row, u[splat].long(), v[splat].long(), key[splat], reach))
         if wide:
-            _splat_rings(zbuf, wide, w, h)
+            _splat_rings(zbuf.view(-1), wide, w, h)
+        zbuf = zbuf[:, :h * w]
         labels = torch.where(zbuf == empty, 0, zbuf % (n + 1)).to(torch.uint8)
         out[start:start + b] = labels.reshape(b, v_count, h * w)
     return out.reshape(b_total, v_count, h, w)
