@@ -11,7 +11,12 @@ import torch
 from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError, model_path
-from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, render_views
+from osf_perception.kiloosf.renderer import (
+    RenderLight,
+    RenderSettings,
+    render_views,
+    trace_views,
+)
 from osf_perception.kiloosf.silhouette import render_silhouettes
 from osf_perception.kiloosf.tiny_mlps import Blocks, GroupedLinear
 from osf_perception.kiloosf.training import (
@@ -161,6 +166,26 @@ def test_batched_render_equals_one_by_one(trained):
         one = render_views([model], poses[b], cams[:2])
         np.testing.assert_allclose(batch.rgb[b].numpy(), one.rgb.numpy(), atol=1e-5)
         np.testing.assert_array_equal(batch.labels[b].numpy(), one.labels.numpy())
+
+
+def test_views_traced_once_shade_as_rendered_under_each_light(trained):
+    """The light search traces its held poses once and shades every candidate light: each
+    shading must be the render under that light (a spotlight, shadows, several chunks)."""
+    model, _, _ = trained
+    _, cams = rig_cameras(64)
+    poses = np.stack([standing(-0.04, 0.0, 0.2), standing(0.05, 0.02, 1.1)])
+    settings = RenderSettings(shadows=True, chunk=700)
+    trace = trace_views([model, model], poses, cams[:2], settings)
+    for light in (RenderLight(direction=(0.6, 0.1, 0.5)),
+                  RenderLight(position=(0.2, -0.4, 0.9), look_at=(0.0, 0.0, 0.0), intensity=1.3),
+                  RenderLight(direction=(-0.3, 0.4, 0.8))):
+        shaded, rendered = trace.shade(light), render_views([model, model], poses, cams[:2],
+                                                             light, settings)
+        for field in ("rgb", "alpha", "labels", "depth"):
+            np.testing.assert_array_equal(getattr(shaded, field).numpy(),
+                                          getattr(rendered, field).numpy())
+    assert not np.array_equal(trace.shade(RenderLight(direction=(1, 0, 0.1))).rgb.numpy(),
+                              shaded.rgb.numpy())
 
 
 def test_model_file_round_trip_and_clear_errors(trained, tmp_path):

@@ -13,13 +13,13 @@ Both minimise the appearance MSE of renders over the observed object pixels.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from cmaes import CMA
 
-from osf_perception.estimation.pose import ObservedViews, appearance_loss
-from osf_perception.kiloosf.renderer import RenderLight, RenderSettings
+from osf_perception.estimation.pose import ObservedViews, render_error
+from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, trace_views
 
 MODELS = ("sim", "real")
 SIM_BOUNDS = np.array([[-1.0, 1.0], [-1.0, 1.0], [0.0, 1.0]])                 # appendix 3.2
@@ -79,20 +79,20 @@ def estimate_light(models, poses: np.ndarray, obs: ObservedViews, search: LightS
     mean = box.mean(axis=1) if search.model == "sim" else REAL_START.copy()
     opt = CMA(mean=mean, sigma=search.sigma, bounds=box, seed=seed,
               population_size=search.population)
-    poses = np.asarray(poses, dtype=np.float64)[None]
+    settings = settings or RenderSettings()
+    # The poses are held: the rays are traced once and shaded under each candidate light.
+    trace = trace_views(models, np.asarray(poses, dtype=np.float64)[None], obs.cameras,
+                        settings)
+    objects_only = replace(obs, background=None)   # the MSE over the object pixels only
     best_x, best_loss, history = mean, np.inf, []
     for _ in range(search.iterations):
         xs = [opt.ask() for _ in range(opt.population_size)]
-        losses = []
-        for x in xs:
-            trial = ObservedViews(obs.cameras, obs.rgb, obs.labels,
-                                params_to_light(x, search.model))
-            loss = appearance_loss(models, poses, trial, settings or RenderSettings())
-            losses.append(float(loss[0]))
+        losses = [float(render_error(trace.shade(params_to_light(x, search.model)),
+                                     objects_only, settings)[0]) for x in xs]
         opt.tell(list(zip(xs, losses, strict=True)))
         i = int(np.argmin(losses))
         if losses[i] < best_loss:
             best_x, best_loss = xs[i], losses[i]
         history.append(best_loss)
     return LightFit(params_to_light(best_x, search.model), best_loss,
-                         time.perf_counter() - t0, history)
+                    time.perf_counter() - t0, history)

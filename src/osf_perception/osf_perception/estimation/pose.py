@@ -24,7 +24,12 @@ from cmaes import CMA
 
 from osf_interfaces.arrays import CameraArrays
 from osf_perception.ingest import resize_view
-from osf_perception.kiloosf.renderer import RenderLight, RenderSettings, render_views
+from osf_perception.kiloosf.renderer import (
+    RenderLight,
+    RenderResult,
+    RenderSettings,
+    render_views,
+)
 from osf_perception.kiloosf.silhouette import render_silhouettes
 
 POSITION_BOUNDS = ((-0.5, 0.5), (-0.5, 0.5), (0.0, 0.1))   # appendix section 3.1
@@ -254,7 +259,13 @@ def image_error(rgb: torch.Tensor, labels: torch.Tensor, obs: ObservedViews) -> 
 
 def appearance_loss(models, poses, obs: ObservedViews, settings: RenderSettings) -> torch.Tensor:
     """Appearance MSE per candidate of KiloOSF renders (over the background when there is one)."""
-    out = render_views(models, poses, obs.cameras, obs.light, settings)
+    return render_error(render_views(models, poses, obs.cameras, obs.light, settings), obs,
+                        settings)
+
+
+def render_error(out: RenderResult, obs: ObservedViews, settings: RenderSettings
+                 ) -> torch.Tensor:
+    """Appearance MSE per candidate of renders ``out`` (B, V, ...) made with ``settings``."""
     rgb = out.rgb
     if obs.background is not None:
         bg = torch.as_tensor(obs.background, dtype=torch.float32) / 255.0

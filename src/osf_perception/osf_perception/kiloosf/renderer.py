@@ -65,26 +65,41 @@ def sample_window(t_hit: torch.Tensor, voxel: float, settings: RenderSettings) -
     return t_hit[:, None] - settings.window_before * voxel + offsets
 
 
+def composite_weights(t: torch.Tensor, alpha: torch.Tensor, owner: torch.Tensor, objects: int,
+                      termination: float):
+    """What compositing samples (R, S) front to back needs of them but their colours: the depth
+    order (R, S), each sample's weight in that order, accumulated alpha (R,), per-object weight
+    (R, objects) and depth (R,)."""
+    order = torch.argsort(t, dim=1)
+    t, alpha = t.gather(1, order), alpha.gather(1, order)
+    owner = owner.gather(1, order)
+    trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1 - alpha[:, :-1]], 1), 1)
+    weight = alpha * trans * (trans >= termination)
+    acc = weight.sum(1)
+    finite_t = torch.where(torch.isfinite(t), t, torch.zeros_like(t))
+    depth = torch.where(acc > 1e-6, (weight * finite_t).sum(1) / acc.clamp(min=1e-6),
+                        torch.full_like(acc, float("inf")))
+    per_object = torch.zeros(t.shape[0], objects, dtype=weight.dtype).scatter_add_(
+        1, owner.clamp(min=0), weight * (owner >= 0))
+    return order, weight, acc, per_object, depth
+
+
+def blend(rgb: torch.Tensor, order: torch.Tensor, weight: torch.Tensor, acc: torch.Tensor,
+          background: torch.Tensor) -> torch.Tensor:
+    """(R, 3) the samples' colours (R, S, 3) composited with ``composite_weights``' weights."""
+    rgb = rgb.gather(1, order[..., None].expand_as(rgb))
+    return (weight[..., None] * rgb).sum(1) + (1 - acc)[:, None] * background
+
+
 def composite(t: torch.Tensor, alpha: torch.Tensor, rgb: torch.Tensor, owner: torch.Tensor,
               objects: int, background: torch.Tensor, termination: float):
     """Merge samples (R, S) by depth and composite front to back.
 
     Returns rgb (R, 3), accumulated alpha (R,), per-object weight (R, objects), depth (R,).
     """
-    order = torch.argsort(t, dim=1)
-    t, alpha = t.gather(1, order), alpha.gather(1, order)
-    rgb = rgb.gather(1, order[..., None].expand_as(rgb))
-    owner = owner.gather(1, order)
-    trans = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), 1 - alpha[:, :-1]], 1), 1)
-    weight = alpha * trans * (trans >= termination)
-    acc = weight.sum(1)
-    colour = (weight[..., None] * rgb).sum(1) + (1 - acc)[:, None] * background
-    finite_t = torch.where(torch.isfinite(t), t, torch.zeros_like(t))
-    depth = torch.where(acc > 1e-6, (weight * finite_t).sum(1) / acc.clamp(min=1e-6),
-                        torch.full_like(acc, float("inf")))
-    per_object = torch.zeros(t.shape[0], objects, dtype=weight.dtype).scatter_add_(
-        1, owner.clamp(min=0), weight * (owner >= 0))
-    return colour, acc, per_object, depth
+    order, weight, acc, per_object, depth = composite_weights(t, alpha, owner, objects,
+                                                              termination)
+    return blend(rgb, order, weight, acc, background), acc, per_object, depth
 
 
 def _pose_of(rot: torch.Tensor, trans: torch.Tensor, scene: torch.Tensor, i: int):
@@ -98,19 +113,85 @@ def _to_object(vectors: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
     return torch.einsum("rij,ri->rj", rot, vectors)
 
 
-def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.Tensor,
-                scene: torch.Tensor, light: RenderLight, settings: RenderSettings | None = None):
-    """Render table-frame rays of scenes ``scene`` (R,) whose object poses are ``poses`` (B, N, 7).
+@dataclass
+class _Pass:
+    """One object's samples on the rays it is the r-th nearest along: what shading needs."""
+    object: int
+    rays: torch.Tensor        # (S,) the rays
+    t: torch.Tensor           # (S, K) sample distances
+    rot: torch.Tensor         # (S, 3, 3) the object's rotation in each ray's scene
+    visible: torch.Tensor     # flat indices into (S * K) of the samples that get colour
+    feature: torch.Tensor     # their features, owning networks and object-frame view
+    owner_net: torch.Tensor   # directions
+    view: torch.Tensor
+    t_hit: torch.Tensor       # (S,) where each ray enters the object (for shadow rays)
 
-    Returns rgb (R, 3), alpha (R,), labels (R,) uint8 and depth (R,).
-    """
+
+@dataclass
+class RayTrace:
+    """The light-independent part of rendering rays: where they meet the objects, the samples'
+    density, features and compositing weights. ``shade`` adds a light; a light search at fixed
+    poses traces once and shades every candidate light (about a third of a render each)."""
+    models: list
+    rot: torch.Tensor          # (B, N, 3, 3), (B, N, 3) the scenes' object poses
+    trans: torch.Tensor
+    origins: torch.Tensor      # (R, 3) table-frame rays and their scenes (R,)
+    dirs: torch.Tensor
+    scene: torch.Tensor
+    passes: list[_Pass]
+    order: torch.Tensor        # composite_weights' outputs over all samples (R, N * K)
+    weight: torch.Tensor
+    acc: torch.Tensor
+    labels: torch.Tensor       # (R,) uint8
+    depth: torch.Tensor
+    settings: RenderSettings
+
+    def shade(self, light: RenderLight) -> torch.Tensor:
+        """(R, 3) the rays' colours under ``light``."""
+        s, k = self.settings, self.settings.samples
+        colours = torch.zeros(*self.weight.shape, 3)
+        light_dir = torch.tensor(light.direction, dtype=torch.float32)
+        light_dir = light_dir / light_dir.norm()
+        for p in self.passes:
+            n_rays = p.rays.numel()
+            gain = torch.full((n_rays, k), float(light.intensity))
+            if light.position is None:
+                l_obj = _to_object(light_dir.expand(n_rays, 3), p.rot)[:, None].expand(
+                    n_rays, k, 3)
+            else:
+                world = (self.origins.index_select(0, p.rays)[:, None]
+                         + self.dirs.index_select(0, p.rays)[:, None] * p.t[..., None])
+                to_light = torch.tensor(light.position, dtype=torch.float32) - world
+                to_light = to_light / to_light.norm(dim=-1, keepdim=True)
+                l_obj = torch.einsum("rij,rki->rkj", p.rot, to_light)
+                if light.look_at is not None:
+                    axis = torch.tensor(light.look_at, dtype=torch.float32) - torch.tensor(
+                        light.position, dtype=torch.float32)
+                    axis = axis / axis.norm().clamp(min=1e-9)
+                    gain = gain * (-(to_light @ axis)).clamp(min=0.0)
+            rgb = torch.zeros(n_rays * k, 3)
+            rgb[p.visible] = self.models[p.object].scattering(
+                p.feature, p.owner_net, p.view, l_obj.reshape(-1, 3).index_select(0, p.visible))
+            rgb = (rgb.reshape(-1, k, 3) * gain[..., None]).clamp(0, 1)
+            if s.shadows and len(self.models) > 1:
+                hit = self.origins[p.rays] + self.dirs[p.rays] * p.t_hit[:, None]
+                rgb = rgb * _shadow(self.models, p.object, self.rot, self.trans,
+                                    self.scene[p.rays], hit, light, s)[:, None, None]
+            colours[p.rays, p.object * k:(p.object + 1) * k] = rgb
+        bg = torch.tensor(s.background, dtype=torch.float32)
+        return blend(colours, self.order, self.weight, self.acc, bg)
+
+
+def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.Tensor,
+               scene: torch.Tensor, settings: RenderSettings | None = None) -> RayTrace:
+    """Table-frame rays of scenes ``scene`` (R,) whose object poses are ``poses`` (B, N, 7),
+    traced up to their light (``RayTrace.shade``)."""
     settings = settings or RenderSettings()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, len(models), 7)
     rot, trans = pose_rt(poses)                                   # (B, N, 3, 3), (B, N, 3)
     n_rays, n_obj, k = origins.shape[0], len(models), settings.samples
     t_all = torch.full((n_rays, n_obj * k), float("inf"))
     a_all = torch.zeros(n_rays, n_obj * k)
-    c_all = torch.zeros(n_rays, n_obj * k, 3)
     owner = torch.full((n_rays, n_obj * k), -1, dtype=torch.long)
     local = []
     for i, model in enumerate(models):
@@ -120,8 +201,7 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
     hits = torch.stack([h[3] for h in local], 1)                  # (R, N)
     rank = torch.argsort(torch.argsort(hits, dim=1), dim=1)       # nearest object = rank 0
     transmittance = torch.ones(n_rays)
-    light_dir = torch.tensor(light.direction, dtype=torch.float32)
-    light_dir = light_dir / light_dir.norm()
+    passes = []
     for r_idx in range(n_obj):
         for i, model in enumerate(models):
             rot_i, o, d, t_hit = local[i]
@@ -133,21 +213,6 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
             t = sample_window(t_hit.index_select(0, sel), model.voxel_size, settings)  # (S, K)
             pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t[..., None]
             view = (-d_sel)[:, None].expand_as(pts)
-            gain = torch.full((sel.numel(), k), float(light.intensity))
-            if light.position is None:
-                l_obj = _to_object(light_dir.expand(sel.numel(), 3), rot_i.index_select(0, sel))
-                l_obj = l_obj[:, None].expand_as(pts)
-            else:
-                world = (origins.index_select(0, sel)[:, None]
-                         + dirs.index_select(0, sel)[:, None] * t[..., None])
-                to_light = torch.tensor(light.position, dtype=torch.float32) - world
-                to_light = to_light / to_light.norm(dim=-1, keepdim=True)
-                l_obj = torch.einsum("rij,rki->rkj", rot_i.index_select(0, sel), to_light)
-                if light.look_at is not None:
-                    axis = torch.tensor(light.look_at, dtype=torch.float32) - torch.tensor(
-                        light.position, dtype=torch.float32)
-                    axis = axis / axis.norm().clamp(min=1e-9)
-                    gain = gain * (-(to_light @ axis)).clamp(min=0.0)
             density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
             step = (settings.window_before + settings.window_after) * model.voxel_size / k
             alpha = 1 - torch.exp(-density.reshape(-1, k) * step)
@@ -155,25 +220,30 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
             inner = alpha * torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]),
                                                      1 - alpha[:, :-1]], 1), 1)
             visible = torch.nonzero(inner.reshape(-1) > settings.colour_threshold).squeeze(1)
-            rgb = torch.zeros(alpha.numel(), 3)
-            rgb[visible] = model.scattering(feature.index_select(0, visible),
-                                            owner_net.index_select(0, visible),
-                                            view.reshape(-1, 3).index_select(0, visible),
-                                            l_obj.reshape(-1, 3).index_select(0, visible))
-            rgb = (rgb.reshape(-1, k, 3) * gain[..., None]).clamp(0, 1)
-            if settings.shadows and n_obj > 1:
-                rgb = rgb * _shadow(models, i, rot, trans, scene[sel],
-                                    origins[sel] + dirs[sel] * t_hit[sel, None], light,
-                                    settings)[:, None, None]
+            passes.append(_Pass(i, sel, t, rot_i.index_select(0, sel), visible,
+                                feature.index_select(0, visible),
+                                owner_net.index_select(0, visible),
+                                view.reshape(-1, 3).index_select(0, visible),
+                                t_hit.index_select(0, sel)))
             cols = slice(i * k, (i + 1) * k)
-            t_all[sel, cols], a_all[sel, cols], c_all[sel, cols] = t, alpha, rgb
+            t_all[sel, cols], a_all[sel, cols] = t, alpha
             owner[sel, cols] = i
             transmittance[sel] = transmittance.index_select(0, sel) * torch.prod(1 - alpha, dim=1)
-    bg = torch.tensor(settings.background, dtype=torch.float32)
-    rgb, acc, per_object, depth = composite(t_all, a_all, c_all, owner, n_obj, bg,
-                                            settings.termination)
+    order, weight, acc, per_object, depth = composite_weights(t_all, a_all, owner, n_obj,
+                                                              settings.termination)
     labels = torch.where(acc > 0.5, per_object.argmax(1) + 1, torch.zeros_like(acc).long())
-    return rgb, acc, labels.to(torch.uint8), depth
+    return RayTrace(list(models), rot, trans, origins, dirs, scene, passes, order, weight, acc,
+                    labels.to(torch.uint8), depth, settings)
+
+
+def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.Tensor,
+                scene: torch.Tensor, light: RenderLight, settings: RenderSettings | None = None):
+    """Render table-frame rays of scenes ``scene`` (R,) whose object poses are ``poses`` (B, N, 7).
+
+    Returns rgb (R, 3), alpha (R,), labels (R,) uint8 and depth (R,).
+    """
+    trace = trace_rays(models, poses, origins, dirs, scene, settings)
+    return trace.shade(light), trace.acc, trace.labels, trace.depth
 
 
 def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tensor:
@@ -196,31 +266,28 @@ def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tens
                        torch.ones_like(reach))
 
 
-@torch.no_grad()
-def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
-                 light: RenderLight | None = None,
-                 settings: RenderSettings | None = None) -> RenderResult:
-    """Render B scenes (poses (B, N, 7), or (N, 7) for one) through every camera.
-
-    Result arrays have shape (B, V, H, W, ...), or (V, H, W, ...) for a single scene. All cameras
-    must share one image size.
-    """
-    settings = settings or RenderSettings()
-    light = light or RenderLight()
+def _scenes(models, poses, cameras: list[CameraArrays]) -> tuple[np.ndarray, tuple, bool]:
+    """The poses as (B, N, 7) scenes, the result's (B, V, H, W), and whether one scene (N, 7)
+    was asked for."""
     single = np.asarray(poses).ndim == 2
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, len(models), 7)
     sizes = {(c.intrinsics.width, c.intrinsics.height) for c in cameras}
     if len(sizes) != 1:
         raise ValueError(f"render_views needs cameras of one image size, got {sorted(sizes)}")
-    (w, h), b, v = sizes.pop(), poses.shape[0], len(cameras)
+    (w, h) = sizes.pop()
+    return poses, (poses.shape[0], len(cameras), h, w), single
+
+
+def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[CameraArrays],
+                   settings: RenderSettings):
+    """Per chunk of the camera rays that meet some object's box: their flat indices into
+    (B, V, H * W) and their RayTrace, chunk after chunk (a chunk's samples are let go once
+    used)."""
+    b, v = poses.shape[0], len(cameras)
+    w, h = cameras[0].intrinsics.width, cameras[0].intrinsics.height
     rays = [camera_rays(c.intrinsics.k, c.table_from_camera, w, h) for c in cameras]
     origins = torch.stack([r[0] for r in rays])                       # (V, HW, 3)
     dirs = torch.stack([r[1] for r in rays])
-    bg = torch.tensor(settings.background, dtype=torch.float32)
-    rgb = bg.expand(b, v, h * w, 3).clone()
-    alpha = torch.zeros(b, v, h * w)
-    labels = torch.zeros(b, v, h * w, dtype=torch.uint8)
-    depth = torch.full((b, v, h * w), float("inf"))
     rot, trans = pose_rt(poses)
     per_pass = max(1, settings.max_rays_per_pass // (v * h * w))
     for b0 in range(0, b, per_pass):
@@ -236,20 +303,66 @@ def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
                                 model.grid_max)
             meets |= hit
         idx = torch.nonzero(meets).squeeze(1)
-        offset = b0 * v * h * w
-        flat_rgb, flat_alpha = rgb.reshape(-1, 3), alpha.reshape(-1)
-        flat_labels, flat_depth = labels.reshape(-1), depth.reshape(-1)
         for start in range(0, idx.numel(), settings.chunk):
             sel = idx[start:start + settings.chunk]
-            c, a, lab, dep = render_rays(models, poses, o.index_select(0, sel),
-                                         d.index_select(0, sel), scene.index_select(0, sel),
-                                         light, settings)
-            out_idx = sel + offset
-            flat_rgb[out_idx], flat_alpha[out_idx] = c, a
-            flat_labels[out_idx], flat_depth[out_idx] = lab, dep
-    shape = (b, v, h, w)
+            yield sel + b0 * v * h * w, trace_rays(models, poses, o.index_select(0, sel),
+                                                    d.index_select(0, sel),
+                                                    scene.index_select(0, sel), settings)
+
+
+def _assembled(shaded, shape: tuple, single: bool, settings: RenderSettings) -> RenderResult:
+    """The result images from (flat indices, trace, colours) of every chunk."""
+    count = int(np.prod(shape))
+    rgb = torch.tensor(settings.background, dtype=torch.float32).expand(count, 3).clone()
+    alpha = torch.zeros(count)
+    labels = torch.zeros(count, dtype=torch.uint8)
+    depth = torch.full((count,), float("inf"))
+    for idx, trace, colour in shaded:
+        rgb[idx], alpha[idx], labels[idx], depth[idx] = colour, trace.acc, trace.labels, \
+            trace.depth
     out = RenderResult(rgb.reshape(*shape, 3), alpha.reshape(shape), labels.reshape(shape),
                        depth.reshape(shape))
     if single:
         out = RenderResult(out.rgb[0], out.alpha[0], out.labels[0], out.depth[0])
     return out
+
+
+@dataclass
+class ViewTrace:
+    """``render_views`` short of the light, kept whole: ``shade`` renders it under a light at
+    about a third of a render's cost (the light search's candidates at fixed poses)."""
+    chunks: list
+    shape: tuple
+    single: bool
+    settings: RenderSettings
+
+    @torch.no_grad()
+    def shade(self, light: RenderLight) -> RenderResult:
+        return _assembled(((idx, t, t.shade(light)) for idx, t in self.chunks), self.shape,
+                          self.single, self.settings)
+
+
+@torch.no_grad()
+def trace_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
+                settings: RenderSettings | None = None) -> ViewTrace:
+    """``render_views`` up to the light, for several lights at the same poses."""
+    settings = settings or RenderSettings()
+    poses, shape, single = _scenes(models, poses, cameras)
+    return ViewTrace(list(_traced_chunks(models, poses, cameras, settings)), shape, single,
+                     settings)
+
+
+@torch.no_grad()
+def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
+                 light: RenderLight | None = None,
+                 settings: RenderSettings | None = None) -> RenderResult:
+    """Render B scenes (poses (B, N, 7), or (N, 7) for one) through every camera.
+
+    Result arrays have shape (B, V, H, W, ...), or (V, H, W, ...) for a single scene. All cameras
+    must share one image size.
+    """
+    settings = settings or RenderSettings()
+    light = light or RenderLight()
+    poses, shape, single = _scenes(models, poses, cameras)
+    chunks = _traced_chunks(models, poses, cameras, settings)
+    return _assembled(((idx, t, t.shade(light)) for idx, t in chunks), shape, single, settings)
