@@ -51,8 +51,7 @@ if ! stamp_ok requirements "$REQ_HASH"; then
   say "installing pinned dependencies from requirements.txt (a few minutes the first time)"
   mkdir -p log
   PIP_LOG="$ROOT/log/pip-install.log"
-  # --no-compile: pip would byte-compile all ~9000 modules (torch, sympy, ...); Python compiles
-  # the ones a run imports, once, on first import.
+  # --no-compile: pip byte-compiles one module at a time; stage 2b does it on every core.
   if ! "$VENV/bin/python" -m pip install --disable-pip-version-check --no-compile \
       -r requirements.txt >"$PIP_LOG" 2>&1; then
     if grep -qiE 'connection|timed out|temporary failure|name resolution|unreachable' "$PIP_LOG"; then
@@ -63,6 +62,20 @@ index settings (pip config list), then run 'make setup' again."
     die "pip could not install requirements.txt; the full log is $PIP_LOG"
   fi
   stamp_set requirements "$REQ_HASH"
+fi
+
+# --- 2b. byte-compile the dependencies -----------------------------------------------------------
+# Python keeps a compiled module only where it may write it: with PYTHONDONTWRITEBYTECODE set (as
+# on the machines this project is built on) every process compiled torch, scipy and the rest
+# from source again, and an estimator took 12 s to start (5 s compiled). So compile them once
+# here. A few of torch's own test files use Python 3.12 syntax and do not compile; that is all
+# compileall's failure status means here, so its log is kept and its status not.
+if ! stamp_ok bytecode "$REQ_HASH"; then
+  say "byte-compiling the dependencies (about half a minute)"
+  mkdir -p log
+  "$VENV/bin/python" -m compileall -q -j 0 "$VENV/lib/python3.11/site-packages" \
+    >log/compileall.log 2>&1 || true
+  stamp_set bytecode "$REQ_HASH"
 fi
 
 # --- 3. repair the wheels' CMake paths -----------------------------------------------------------
@@ -100,6 +113,9 @@ if ! stamp_ok colcon "$SRC_HASH" || [ ! -f install/setup.sh ]; then
     tail -n 25 log/colcon-build.log >&2
     die "colcon build failed. Full output: log/colcon-build.log; per-package logs: log/latest_build/"
   fi
+  # Our own modules too, for the same reason as stage 2b (all of them compile).
+  "$VENV/bin/python" -m compileall -q -j 0 install >log/compileall-install.log 2>&1 \
+    || die "byte-compiling install/ failed: log/compileall-install.log"
   stamp_set colcon "$SRC_HASH"
 fi
 say "ready: source tools/env.sh to use the workspace"
