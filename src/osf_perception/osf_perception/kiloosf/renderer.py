@@ -279,12 +279,11 @@ def _scenes(models, poses, cameras: list[CameraArrays]) -> tuple[np.ndarray, tup
 
 
 def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[CameraArrays],
-                   settings: RenderSettings):
+                   shape: tuple, settings: RenderSettings):
     """Per chunk of the camera rays that meet some object's box: their flat indices into
-    (B, V, H * W) and their RayTrace, chunk after chunk (a chunk's samples are let go once
-    used)."""
-    b, v = poses.shape[0], len(cameras)
-    w, h = cameras[0].intrinsics.width, cameras[0].intrinsics.height
+    ``shape`` (B, V, H, W) flattened and their RayTrace, chunk after chunk (a chunk's samples
+    are let go once used)."""
+    b, v, h, w = shape
     rays = [camera_rays(c.intrinsics.k, c.table_from_camera, w, h) for c in cameras]
     origins = torch.stack([r[0] for r in rays])                       # (V, HW, 3)
     dirs = torch.stack([r[1] for r in rays])
@@ -348,7 +347,7 @@ def trace_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
     """``render_views`` up to the light, for several lights at the same poses."""
     settings = settings or RenderSettings()
     poses, shape, single = _scenes(models, poses, cameras)
-    return ViewTrace(list(_traced_chunks(models, poses, cameras, settings)), shape, single,
+    return ViewTrace(list(_traced_chunks(models, poses, cameras, shape, settings)), shape, single,
                      settings)
 
 
@@ -364,5 +363,5 @@ def render_views(models: list[KiloOSF], poses, cameras: list[CameraArrays],
     settings = settings or RenderSettings()
     light = light or RenderLight()
     poses, shape, single = _scenes(models, poses, cameras)
-    chunks = _traced_chunks(models, poses, cameras, settings)
+    chunks = _traced_chunks(models, poses, cameras, shape, settings)
     return _assembled(((idx, t, t.shade(light)) for idx, t in chunks), shape, single, settings)
