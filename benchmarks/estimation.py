@@ -61,6 +61,7 @@ from osf_common.task import TASK_OBJECTS
 from osf_interfaces.arrays import CameraArrays, ViewArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.pose import (
+    BY_OBJECT,
     INITIAL_MASKS,
     INITIAL_START,
     REAL_FROM_PRIOR,
@@ -73,6 +74,7 @@ from osf_perception.estimation.pose import (
     estimate_poses,
     image_error,
     iou_loss,
+    object_iou_losses,
     refine_estimate,
 )
 from osf_perception.estimation.tracker import Tracker, TrackerSettings
@@ -134,6 +136,9 @@ class OracleScorer:
             labels.append(np.stack([r.labels for r in renders]))
             rgb.append(np.stack([r.rgb for r in renders]))
         labels_t = torch.as_tensor(np.stack(labels))
+        if loss == BY_OBJECT:
+            return object_iou_losses(labels_t, torch.as_tensor(obs.labels), poses.shape[1]) \
+                .numpy().astype(np.float64)
         rgb_t = torch.as_tensor(np.stack(rgb), dtype=torch.float32) / 255.0
         return combine_losses(
             loss, lambda: iou_loss(labels_t, torch.as_tensor(obs.labels), poses.shape[1]),

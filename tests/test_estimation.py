@@ -12,6 +12,7 @@ from osf_interfaces.arrays import CameraArrays
 from osf_interfaces.calibration_file import load_calibration
 from osf_perception.estimation.light import REAL_LIGHT, SIM_LIGHT, estimate_light
 from osf_perception.estimation.pose import (
+    BY_OBJECT,
     INITIAL_START,
     REFINE_MASKS,
     REST_PRIOR,
@@ -222,6 +223,75 @@ def test_per_object_search_moves_one_object_at_a_time():
     assert np.abs(result.poses[:, :3] - target[:, :3]).max() < 0.003
     assert {v for v in varied if v} == {(0,), (1,)}
     assert len(result.history) == 2 * search.iterations
+
+
+def test_separable_search_follows_every_object_where_the_joint_one_keeps_its_start():
+    """Three objects each pushed 1.5 cm, tracking's 50 x 2 at sigma 0.01: the joint 21-D search
+    keeps a candidate only if it betters the three together; one run per object in the same
+    renders, each told its own object's loss, takes every object further (five seeds). Every
+    candidate scene moves every object, and a coupling that makes an object worse where the
+    others moved sends it back to its start."""
+    class Box:
+        bbox = (np.array([-0.02, -0.02, -0.02]), np.array([0.02, 0.02, 0.02]))
+
+    target = np.array([[0.10, 0.05, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [-0.08, -0.12, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [0.02, 0.15, 0.03, 0.0, 0.0, 0.0, 1.0]])
+    start = target.copy()
+    start[:, :2] += [[0.015, 0.0], [0.0, -0.015], [-0.011, 0.011]]
+    calls, varied = [], []
+
+    def bowls(poses, obs, loss):
+        calls.append(len(poses))
+        if len(poses) > 1:
+            varied.append(np.ptp(poses[..., :3], axis=0).max(axis=1) > 0)
+        per_object = 100 * ((poses[..., :3] - target[None, :, :3]) ** 2).sum(-1)
+        return per_object if loss == BY_OBJECT else per_object.sum(-1)
+
+    def errors(poses):
+        return np.linalg.norm(poses[:, :2] - target[:, :2], axis=1)
+
+    obs, boxes = ObservedViews([], None, None), [Box(), Box(), Box()]
+    before, joint_errors, separable_errors = errors(start), [], []
+    for seed in range(5):
+        joint = estimate_poses(boxes, obs, TRACKING_MASKS, start, seed=seed, scorer=bowls)
+        joint_errors.append(errors(joint.poses))
+        calls.clear()
+        varied.clear()
+        separable = estimate_poses(boxes, obs, replace(TRACKING_MASKS, separable=True), start,
+                                   seed=seed, scorer=bowls)
+        separable_errors.append(errors(separable.poses))
+        assert all(v.all() for v in varied) and len(varied) == TRACKING_MASKS.iterations
+        assert sum(calls) == separable.renders <= joint.renders + 5
+        assert separable.loss == pytest.approx(bowls(separable.poses[None], obs, "iou")[0])
+    assert np.all(np.array(separable_errors) < 0.4 * before), separable_errors
+    assert np.mean(separable_errors) < 0.6 * np.mean(joint_errors), (separable_errors,
+                                                                       joint_errors)
+    # Each run learns from its own object's losses: over a longer search (16 x 10 from 3 cm)
+    # runs told the scene's total instead end 2.9 mm off on average, against 1.6.
+    far = target.copy()
+    far[:, :2] += 2 * (start[:, :2] - target[:, :2])
+    longer = [errors(estimate_poses(boxes, obs, PoseSearch(0.01, 16, 10, separable=True), far,
+                                    seed=seed, scorer=bowls).poses) for seed in range(5)]
+    assert np.mean(longer) < 0.0022, longer
+
+    def hidden(poses, obs, loss):
+        # Object 0's loss grows where object 1 moved over 6 mm from its start (it hides object
+        # 0 there): object 0 gains in the candidates where object 1 stayed near, not with
+        # object 1 where its own run takes it.
+        per_object = 100 * ((poses[..., :3] - target[None, :, :3]) ** 2).sum(-1)
+        moved = np.linalg.norm(poses[:, 1, :2] - start[1, :2], axis=-1)
+        per_object[:, 0] += 50 * np.maximum(0.0, moved - 0.006)
+        return per_object if loss == BY_OBJECT else per_object.sum(-1)
+
+    coupled = estimate_poses(boxes, obs, replace(TRACKING_MASKS, separable=True), start,
+                             seed=2, scorer=hidden)
+    np.testing.assert_array_equal(coupled.poses[0], start[0])
+    assert errors(coupled.poses)[1] < 0.5 * before[1]
+    with pytest.raises(ValueError, match="separable"):
+        PoseSearch(0.01, 16, 8, per_object=True, separable=True)
+    with pytest.raises(ValueError, match="separable"):
+        PoseSearch(0.01, 16, 8, loss="mse", separable=True)
 
 
 def test_yaw_sweep_leaves_a_wrong_yaw_a_narrow_search_cannot():

@@ -25,6 +25,7 @@
     initial.loss: iou
     initial.image_size: 0     # 0 = as observed
     initial.per_object: false # the paper's joint search over all objects
+    initial.separable: false
     initial.yaw_sweep: 0
     initial.rest_prior: 0.0
     refine.enabled: true      # ours: a narrow per-object search after the initial one
@@ -34,6 +35,7 @@
     refine.loss: iou
     refine.image_size: 0
     refine.per_object: true
+    refine.separable: false
     refine.yaw_sweep: 24       # ours: yaws tried per object about the refined estimate
     refine.rest_prior: 0.0    # free: the prior cost the first estimate 0.06 cm (estimation)
     tracking.sigma: 0.01
@@ -42,6 +44,7 @@
     tracking.loss: iou
     tracking.image_size: 0
     tracking.per_object: false
+    tracking.separable: true  # ours: 3 searches of 7-D in the renders of one 21-D search
     tracking.yaw_sweep: 0
     tracking.rest_prior: 3.0  # ours: objects rest on the table (also in strays' searches);
                               # 0 = the appendix's free 6-DoF
@@ -51,6 +54,7 @@
     prior.loss: iou
     prior.image_size: 0
     prior.per_object: false
+    prior.separable: false
     prior.yaw_sweep: 0
     prior.rest_prior: 0.0
     light.model: sim          # sim, real or none; light.sigma, .population and .iterations

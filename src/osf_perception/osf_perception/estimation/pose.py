@@ -4,11 +4,14 @@ Each object is 7 numbers, position in [-0.5, 0.5] x [-0.5, 0.5] x [0, 0.1] and a
 quaternion in [-0.3, 0.3]^4 (normalised before rendering); all objects are optimised jointly, as
 in the paper, or (``per_object``) one object at a time with the others held: ours, for the
 narrow refinement after the initial search, where a 7-D search needs far fewer renders to move
-each object than a 7N-D one. The loop is cmaes' ask/tell: ask a population, render it in one
-batched call, score, tell. Losses: ``iou`` (1 - mask IoU, summed over objects and views;
-silhouettes only), ``mse`` (appearance MSE of full renders) or ``both``. The renderer is a
-parameter (a ``Scorer``): KiloOSF by default; benchmarks plug in PyBullet rendering the true
-shapes as an oracle.
+each object than a 7N-D one; or (``separable``, ours) one CMA-ES run per object, all at once:
+each candidate scene moves every object to its own run's next sample, and each run is told
+its own object's (1 - IoU) in it (``BY_OBJECT``), so N 7-D searches cost the renders of one
+(an object's loss depends on the others' poses only where they hide it). The loop is cmaes'
+ask/tell: ask a population, render it in one batched call, score, tell. Losses: ``iou``
+(1 - mask IoU, summed over objects and views; silhouettes only), ``mse`` (appearance MSE of
+full renders) or ``both``. The renderer is a parameter (a ``Scorer``): KiloOSF by default;
+benchmarks plug in PyBullet rendering the true shapes as an oracle.
 """
 
 from __future__ import annotations
@@ -40,6 +43,9 @@ LOSSES = ("iou", "mse", "both")
 # (1 - IoU) at its true pose (0.056 -> 0.104 over 24 simulated pushes, full models) and sent 7
 # of the 24 over the bar at which tracking searches an object again.
 UNSEEN = 255
+# The loss a scorer returns per object, (P, N), for the separable search: each object's
+# (1 - IoU) over all views (with its rest prior, when the search has one).
+BY_OBJECT = "iou_by_object"
 
 
 @dataclass(frozen=True)
@@ -53,6 +59,8 @@ class PoseSearch:
     image_size: int | None = None   # render the population at this longer side, px (None: as
                                     # observed); the observation is area-resized to match
     per_object: bool = False        # one CMA-ES run per object in turn, the others held
+    separable: bool = False         # ours: one CMA-ES run per object, all in the same renders,
+                                    # each told its own object's (1 - IoU); iou loss only
     yaw_sweep: int = 0              # after the search, try each object at this many yaws over
                                     # half a turn about its estimate; if one wins, search again
     rest_prior: float = 0.0         # ours: weight of each object's tilt off its nearest resting
@@ -70,6 +78,9 @@ class PoseSearch:
             raise ValueError(f"yaw_sweep is 0 (off) or at least 2 yaws, got {self.yaw_sweep}")
         if not self.rest_prior >= 0:
             raise ValueError(f"rest_prior must be 0 (off) or more, got {self.rest_prior}")
+        if self.separable and (self.per_object or self.loss != "iou"):
+            raise ValueError("a separable search is one run per object at once, on the iou "
+                             "loss: not with per_object or another loss")
 
 
 # Appendix section 3.1 (masks in all frames / masks in the first frame only) and section 7.
@@ -103,7 +114,12 @@ INITIAL_START = replace(INITIAL_MASKS, iterations=0)
 # benchmark, paired over 20 scenes), and one estimate has no time to random-walk.
 REST_PRIOR = 3.0
 REST_TOLERANCE = math.radians(10)
-TRACKING_ON_TABLE = replace(TRACKING_MASKS, rest_prior=REST_PRIOR)
+# Ours, also: tracking's 50 x 2 as one search per object (``separable``) in the same renders. The
+# joint 21-D search kept an object at its start whenever no candidate bettered all three at
+# once: replayed on the closed loop's pushes (3 episodes, 150 observations, full models), 66
+# observations left an object off its masks for the ~1 s narrow search, against 43 separable,
+# and the error was 0.41 cm against 0.30.
+TRACKING_ON_TABLE = replace(TRACKING_MASKS, rest_prior=REST_PRIOR, separable=True)
 
 
 @dataclass
@@ -209,7 +225,8 @@ def _resting(scorer: Scorer, weight: float) -> Scorer:
 
     def rested(poses, obs, loss):
         scale = weight / MSE_WEIGHT_IN_BOTH if loss == "mse" else weight
-        return scorer(poses, obs, loss) + scale * tilt_off_rest(poses, REST_TOLERANCE).sum(-1)
+        tilt = tilt_off_rest(poses, REST_TOLERANCE)
+        return scorer(poses, obs, loss) + scale * (tilt if loss == BY_OBJECT else tilt.sum(-1))
     return rested
 
 
@@ -285,7 +302,11 @@ def combine_losses(loss: str, iou: Callable[[], torch.Tensor],
 
 def score(models, poses: np.ndarray, obs: ObservedViews, loss: str,
           settings: RenderSettings | None = None) -> np.ndarray:
-    """Loss of each candidate scene (P, N, 7) against ``obs``, rendered by the KiloOSF models."""
+    """Loss of each candidate scene (P, N, 7) against ``obs``, rendered by the KiloOSF models;
+    (P, N) per object for ``BY_OBJECT``."""
+    if loss == BY_OBJECT:
+        return object_losses(models, poses, obs)
+
     def iou():
         if obs.labels is None:
             raise ValueError("the iou loss needs observed masks")
@@ -399,6 +420,11 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
 
     def search_blocks(x, best_loss, first_seed):
         nonlocal renders
+        if search.separable and search.iterations:
+            x, best_loss, r = _search_separable(scorer, obs, search, x, params, box,
+                                                first_seed, history)
+            renders += r
+            return x, best_loss
         for b, block in enumerate(blocks if search.iterations else []):
             x, best_loss, r = _search_block(scorer, obs, search, x, best_loss, block,
                                             box[block], first_seed + b, history)
@@ -449,6 +475,60 @@ def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.
     if mean_loss < best_loss or not np.isfinite(best_loss):
         x, best_loss = mean[0], mean_loss
     return x, best_loss, renders + 1
+
+
+def _search_separable(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.ndarray,
+                      blocks: list[np.ndarray], box: np.ndarray, seed: int,
+                      history: list[float]) -> tuple[np.ndarray, float, int]:
+    """One CMA-ES run per object's ``blocks`` of ``x``, all drawn into the same candidate
+    scenes, each told its object's loss there; the best full vector and its loss. Each
+    object keeps its best sample, or its run's mean, or its start, whichever scored lowest;
+    the scene they make is scored once more, and an object worse there than at its start
+    (another's new pose hides it) goes back to its start."""
+    n = len(x) // 7
+    objects = [int(block[0]) // 7 for block in blocks]
+
+    def losses_of(xs: np.ndarray) -> np.ndarray:
+        return np.asarray(scorer(params_to_poses(xs, n), obs, BY_OBJECT), dtype=np.float64)
+
+    start_loss = losses_of(x[None])[0]
+    best, best_loss = x.copy(), start_loss[objects].copy()
+    runs = [CMA(mean=x[block].copy(), sigma=search.sigma, bounds=box[block], seed=seed + k,
+                population_size=search.population) for k, block in enumerate(blocks)]
+    xs = np.repeat(x[None], search.population, axis=0)
+    for _ in range(search.iterations):
+        for run, block in zip(runs, blocks, strict=True):
+            xs[:, block] = np.stack([run.ask() for _ in range(search.population)])
+        losses = losses_of(xs)[:, objects]
+        for k, (run, block) in enumerate(zip(runs, blocks, strict=True)):
+            run.tell(list(zip(xs[:, block], losses[:, k], strict=True)))
+            i = int(np.argmin(losses[:, k]))
+            if losses[i, k] < best_loss[k]:
+                best[block], best_loss[k] = xs[i, block], losses[i, k]
+        history.append(float(best_loss.sum()))
+    # CMA-ES's mean often beats every sample it drew (it averages the good ones).
+    mean = x.copy()
+    for run, block in zip(runs, blocks, strict=True):
+        mean[block] = run.mean
+    won = losses_of(mean[None])[0, objects] < best_loss
+    for block in np.array(blocks)[won]:
+        best[block] = mean[block]
+    joined, renders = _joined(losses_of, best, x, start_loss, blocks, objects)
+    return best, float(joined.sum()), 2 + search.iterations * search.population + renders
+
+
+def _joined(losses_of, best: np.ndarray, start: np.ndarray, start_loss: np.ndarray,
+            blocks: list[np.ndarray], objects: list[int]) -> tuple[np.ndarray, int]:
+    """The per-object losses of the scene the separate runs' winners make together (``best``,
+    changed in place): an object worse there than at its start goes back to it. With the
+    renders that took."""
+    joined = losses_of(best[None])[0]
+    back = [k for k, obj in enumerate(objects) if joined[obj] > start_loss[obj]]
+    for k in back:
+        best[blocks[k]] = start[blocks[k]]
+    if not back:
+        return joined, 1
+    return losses_of(best[None])[0], 2
 
 
 def refine_estimate(first: PoseEstimate, models, obs: ObservedViews, search: PoseSearch,

@@ -100,6 +100,8 @@ SEARCH_PARAMETERS = {
     "loss": "iou, mse or both",
     "image_size": ("render candidates at this longer side, px; 0 = the observation's size", 0),
     "per_object": "one search per object in turn, the others held (else all jointly)",
+    "separable": "ours, iou loss only: one search per object, all at once in the same renders, "
+                 "each scored by its own object's (1 - IoU) (else one joint search)",
     "yaw_sweep": "after the search, try each object at this many yaws over half a turn about "
                  "its estimate and search again from a winner; 0 = off",
     "rest_prior": "weight of each object's tilt off its nearest resting pose beyond "
