@@ -118,6 +118,48 @@ def test_objects_pushed_beyond_trackings_reach_are_followed_without_the_initial_
     assert tracker.state.reinitialised == tracker.state.found_narrowly   # no initial search
 
 
+def yaw_errors_deg(estimate, truth):
+    """Per object, the yaw between two poses modulo a half turn (a silhouette cannot tell)."""
+    turn = (Rotation.from_quat(estimate[:, 3:]) * Rotation.from_quat(truth[:, 3:]).inv())
+    yaw = np.degrees(turn.as_euler("zyx")[:, 0]) % 180
+    return np.minimum(yaw, 180 - yaw)
+
+
+def test_objects_a_push_turned_are_followed_from_a_turned_start(models, rig):
+    """A push turns a box as well as moving it; tracking's sigma turns it by about two degrees.
+    Each object in turn moved 1.5 cm and turned 18 degrees: from a start also tried turned by
+    +-15 degrees each is followed to within 1 cm without the narrow search, which every one of
+    them needs when the start is never turned."""
+    _, observe = rig
+    turn = Rotation.from_euler("z", 18, degrees=True)
+
+    def follow(settings):
+        tracker = Tracker(models, settings)
+        views, truth = observe(36)
+        tracker.update(views)
+        yaw_errors, searched = [], []
+        for k, shift in enumerate([(0.015, 0.0), (0.0, -0.015), (-0.011, 0.011)]):
+            poses = truth.copy()
+            poses[k, :2] += shift
+            poses[k, 3:] = (turn * Rotation.from_quat(poses[k, 3:])).as_quat()
+            views, moved = observe(36, poses)
+            before = tracker.state.reinitialised
+            estimate = tracker.update(views).poses
+            yaw_errors.append(yaw_errors_deg(estimate, moved)[k])
+            searched.append(tracker.state.reinitialised > before)
+            assert errors(estimate, moved).max() < 0.01, (k, errors(estimate, moved))
+            truth = moved
+        return np.array(yaw_errors), searched
+
+    turned, turned_searched = follow(SETTINGS)
+    # The cracker box's silhouettes pin its yaw; the bottle's and the can's, from the quick
+    # models at 128 px, to some degrees (the narrow search leaves 3-12 degrees here).
+    assert not any(turned_searched) and turned[0] < 3 and turned.max() < 12, (turned,
+                                                                              turned_searched)
+    _, never_turned_searched = follow(replace(SETTINGS, start_turns=(0.0,)))
+    assert all(never_turned_searched), never_turned_searched
+
+
 def test_what_the_pusher_hides_of_an_object_counts_against_it_only_unlabelled(models, rig):
     """The pusher pressed against each object in turn cuts its masks where it stands in front:
     at the object's true pose its (1 - IoU) rises well above its value with the pusher away,

@@ -14,6 +14,7 @@
     cameras: ["cam0", "cam1", "cam2"]
     seed: 0
     lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
+    start_turns: [-15.0, 15.0] # degrees: tracking's start also tries each object so turned
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
     torch_threads: 1          # 0 = one per core. 1: the planner looks ahead on the other core

@@ -7,8 +7,11 @@ An estimate that is not finite is refused and the last good one kept. The append
 first-frame-only mode tracks with the appearance loss instead.
 
 Ours, for pushes faster than tracking's sigma follows (the planner moves an object up to ~9 cm
-per action): each object's tracking starts from its last pose or from that pose moved as its
-masks' triangulated centre moved, whichever matches the masks better; after tracking, an object
+per action): each object's tracking starts from its last pose, that pose moved as its masks'
+triangulated centre moved, or the moved pose turned by ``start_turns`` (+-15 degrees), whichever
+matches the masks best (replayed on closed-loop episodes, the turns cut the observations that
+sent an object to the narrow search from 43 to 28 of 150 on the three they were chosen on, 16
+to 4 of 100 on two others, and the error 0.36 -> 0.27 cm there); after tracking, an object
 whose (1 - IoU) exceeds half of ``lost_after`` (a good track scores ~0.07) is a stray and gets
 the narrow per-object search (the refinement with its yaw sweep, and tracking's rest prior),
 the others held; an object the last initial search itself matched worse than that (a model that
@@ -37,6 +40,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from osf_common.atomic import atomic_write_json
 from osf_interfaces.arrays import CameraArrays, ViewArrays
@@ -74,6 +78,8 @@ class TrackerSettings:
     seed: int = 0
     min_mask_pixels: int = 20
     lost_after: float | None = 0.3   # (1 - IoU) per object; None: never search again
+    start_turns: tuple[float, ...] = (-15.0, 15.0)  # degrees: tracking's start also tries
+                                    # each object turned by these about the vertical (ours)
 
 
 @dataclass
@@ -241,9 +247,11 @@ class Tracker:
         return result
 
     def _tracking_start(self, obs: ObservedViews, centres: np.ndarray) -> np.ndarray:
-        """Per object, the last pose or that pose moved as its masks' centre moved since the
-        last observation, whichever matches the masks better (a mask centre shifts when the
-        pusher hides part of an object, so the move is a proposal, not a measurement)."""
+        """Per object, whichever matches its masks best of the last pose, that pose moved as
+        its masks' centre moved since the last observation, and the moved pose turned by each
+        of ``start_turns`` about the vertical (a mask centre shifts when the pusher hides part
+        of an object, so the move is a proposal, not a measurement; a push also turns a box
+        further than tracking's sigma follows)."""
         last = self.state.poses
         if self.state.centres is None:
             return last
@@ -253,7 +261,20 @@ class Tracker:
             return last
         moved = last.copy()
         moved[known, :3] += motion[known]
-        return self._better_per_object(last, moved, obs)
+        candidates = [last, moved]
+        for degrees in self.settings.start_turns:
+            if degrees:
+                turned = moved.copy()
+                turned[known, 3:] = (Rotation.from_euler("z", degrees, degrees=True)
+                                     * Rotation.from_quat(moved[known, 3:])).as_quat()
+                candidates.append(turned)
+        return self._best_per_object(np.stack(candidates), obs)
+
+    def _best_per_object(self, candidates: np.ndarray, obs: ObservedViews) -> np.ndarray:
+        """Per object, its pose in whichever of the scenes ``candidates`` (C, N, 7) matches
+        its masks best (the first of equals)."""
+        best = np.argmin(object_losses(self.models, candidates, obs), axis=0)
+        return candidates[best, np.arange(candidates.shape[1])]
 
     def _pick(self, poses: np.ndarray, other: np.ndarray,
               obs: ObservedViews) -> tuple[np.ndarray, np.ndarray]:
@@ -266,8 +287,7 @@ class Tracker:
                            obs: ObservedViews) -> np.ndarray:
         """Per object, its pose in ``poses`` or in ``other``, whichever matches its masks
         better."""
-        pick, _ = self._pick(poses, other, obs)
-        return np.where(pick[:, None], other, poses)
+        return self._best_per_object(np.stack([poses, other]), obs)
 
     @property
     def light_due(self) -> bool:

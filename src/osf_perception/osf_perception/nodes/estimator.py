@@ -64,6 +64,7 @@ class EstimatorSettings:
     cameras: tuple[str, ...] = ("cam0", "cam1", "cam2")
     seed: int = 0
     lost_after: float = 0.3
+    start_turns: tuple[float, ...] = (-15.0, 15.0)
     state_file: str = ""
     warm_start_age: float = 30.0
     torch_threads: int = 0      # 0: torch's default (one per core)
@@ -83,6 +84,10 @@ PARAMETERS = {
     "lost_after": "(1 - IoU) per object: above half of it after tracking an object is searched "
                   "again narrowly; the track is lost (initial search) when that leaves an "
                   "object above it; 0 = never",
+    "start_turns": "degrees: tracking's start also tries each object turned by these about "
+                   "the vertical, besides its last pose and that pose moved with its masks' "
+                   "centre (ours: a push turns a box further than tracking follows); [0.0] = "
+                   "none",
     "state_file": "where the latest estimate is kept for a restarted estimator's warm start "
                   "(relative: in the cache); empty = nowhere",
     "warm_start_age": "a kept estimate older than this many seconds is not used, s",
@@ -186,7 +191,7 @@ class Estimator(Node):
             refine=search("refine", REFINE_MASKS) if refine else None,
             tracking=search("tracking", TRACKING_ON_TABLE), prior=search("prior", REAL_FROM_PRIOR),
             light=light, seed=s.seed,
-            lost_after=s.lost_after or None)
+            lost_after=s.lost_after or None, start_turns=s.start_turns)
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
