@@ -5,8 +5,9 @@ every object's occupied shell voxels are moved by the candidate pose, projected 
 and z-buffered per pixel against the other objects' voxels. A voxel is splatted over the pixels
 its projection covers (a radius of up to 2 pixels, from its own depth), so near objects come out
 without holes and far ones are not dilated. One z-buffer serves all objects: each splat writes a
-key of (quantised depth, object), and the per-pixel minimum is the nearest object. One call
-handles B scenes x V cameras.
+key of (quantised depth, object), the object in the key's low bits, and the per-pixel minimum is
+the nearest object; an empty pixel's key has zero low bits, so masking them off gives every
+label at once. One call handles B scenes x V cameras.
 """
 
 from __future__ import annotations
@@ -79,10 +80,14 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
         raise ValueError(f"render_silhouettes needs cameras of one image size, got {sizes}")
     (w, h), b_total, v_count = sizes.pop(), poses.shape[0], len(cameras)
     n = len(models)
+    bits = max(1, n.bit_length())             # object labels 1..n in a key's low bits
+    if (int(MAX_DEPTH / DEPTH_STEP) + 1) << bits >= torch.iinfo(torch.int32).max:
+        raise ValueError(f"render_silhouettes packs depth and object in int32 keys: {n} "
+                         "objects are too many")
     fx = torch.tensor([c.intrinsics.k[0, 0] for c in cameras], dtype=torch.float32)[:, None]
     shells = [_shell(m) for m in models]
     out = torch.zeros(b_total, v_count, h * w, dtype=torch.uint8)
-    empty = torch.iinfo(torch.int32).max
+    empty = (torch.iinfo(torch.int32).max >> bits) << bits   # behind everything, label 0
     for start in range(0, b_total, chunk_scenes):
         proj = _projections(cameras, poses[start:start + chunk_scenes])   # (B, N, V, 3, 4)
         b = proj.shape[0]
@@ -97,7 +102,7 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
             zc = z.clamp(min=1e-3)
             inv = zc.reciprocal()
             u, v = torch.round(uvz[:, 0] * inv), torch.round(uvz[:, 1] * inv)
-            key = (zc.clamp(max=MAX_DEPTH) / DEPTH_STEP).int() * (n + 1) + (i + 1)
+            key = ((zc.clamp(max=MAX_DEPTH) / DEPTH_STEP).int() << bits) | (i + 1)
             front = z > 1e-3
             ok = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
             # Exact in float32 up to 2^24 pixels an image.
@@ -106,7 +111,10 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
             # A voxel nearer than fx * its size spans more than a pixel where it is: it is
             # splatted out to its reach (mostly none at the search's resolutions).
             span = fx.repeat(b, 1) * model.voxel_size
-            splat = front & (zc < span) & (u >= -MAX_SPLAT) & (u < w + MAX_SPLAT) \
+            near = front & (zc < span)
+            if not bool(near.any()):
+                continue
+            splat = near & (u >= -MAX_SPLAT) & (u < w + MAX_SPLAT) \
                 & (v >= -MAX_SPLAT) & (v < h + MAX_SPLAT)
             if bool(splat.any()):
                 row = torch.arange(rows)[:, None].expand_as(u)[splat]
@@ -115,7 +123,6 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
                 wide.append((row, u[splat].long(), v[splat].long(), key[splat], reach))
         if wide:
             _splat_rings(zbuf.view(-1), wide, w, h)
-        zbuf = zbuf[:, :h * w]
-        labels = torch.where(zbuf == empty, 0, zbuf % (n + 1)).to(torch.uint8)
+        labels = (zbuf[:, :h * w] & ((1 << bits) - 1)).to(torch.uint8)
         out[start:start + b] = labels.reshape(b, v_count, h * w)
     return out.reshape(b_total, v_count, h, w)
