@@ -324,7 +324,7 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
     planner.mppi.mean[:, 0] = 0.25                  # a plan that pushes the box goalwards
     starts = []
     improve = planner.improve
-    planner.improve = lambda *scene_: starts.append(scene_) or improve(*scene_)
+    planner.improve = lambda *scene_, **kw: starts.append(scene_) or improve(*scene_, **kw)
     assert not planner.look_ahead()                 # nothing to look ahead from yet
     action = planner.act(poses, pusher, lo, hi)
     assert len(starts) == 2 and len(planner.mppi.last_costs) == 32
@@ -344,6 +344,38 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
     assert len(planner.mppi.last_costs) == 32
     with pytest.raises(ValueError, match="scene_samples"):
         MPPIConfig(scene_samples=1)
+
+
+def test_a_scene_that_comes_cuts_the_look_ahead_short(shipped_dynamics):
+    """The look-ahead rolls its sequences out ``ahead_chunk`` at a time and asks between chunks
+    whether the scene has come: the update is then made from those rolled out, so the scene
+    waits for one chunk, not for all of them. Never asked to stop, it is the update it was."""
+    model, _ = shipped_dynamics
+    poses, pusher, lo, hi = (t[0].numpy() for t in scene([[0.0, 0.0]], [-0.065, 0.0]))
+    goal = poses.copy()
+    goal[0, 0] += 0.08
+    config = MPPIConfig(horizon=6, samples=32, iterations=2, ahead_chunk=8)
+
+    def looked_ahead(stop):
+        planner = PushPlanner(model, config, seed=0)
+        planner.set_goal(goal)
+        planner.act(poses, pusher, lo, hi)
+        assert planner.look_ahead(stop)
+        return planner
+
+    asked = []
+    cut = looked_ahead(lambda: asked.append(1) or len(asked) >= 2)   # came after 2 chunks
+    assert len(cut.mppi.last_costs) == cut.ahead_samples == 16 and len(asked) == 2
+    whole = looked_ahead(lambda: False)
+    assert len(whole.mppi.last_costs) == whole.ahead_samples == 32
+    unasked = PushPlanner(model, config, seed=0)
+    unasked.set_goal(goal)
+    unasked.act(poses, pusher, lo, hi)
+    assert unasked.look_ahead()
+    torch.testing.assert_close(whole.plan, unasked.plan)
+    assert not torch.equal(cut.plan, whole.plan)
+    with pytest.raises(ValueError, match="ahead_chunk"):
+        MPPIConfig(ahead_chunk=1)
 
 
 # The task seeds among 0-9 whose start is within 0.15 m of its goal (0.143, 0.125, 0.149 m; the

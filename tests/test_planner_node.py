@@ -98,9 +98,10 @@ def test_push_to_goal_round_trip_with_the_bridge(ros_context, planner_command):
             # from the predicted scene, so the later scenes waited for the other one only,
             # with scene_samples (16 of the 64 samples).
             planned = re.findall(r"action (\d) planned in [\d.]+ s \((\d) of 2 updates looked "
-                                 r"ahead; (\d+) samples from the scene\)", p.so_far())
-            assert planned == [("1", "0", "64"), ("2", "1", "16"), ("3", "1", "16"),
-                               ("4", "1", "16")], planned
+                                 r"ahead(?: on (\d+) samples)?; (\d+) samples from the scene\)",
+                                 p.so_far())
+            assert planned == [("1", "0", "", "64"), ("2", "1", "64", "16"),
+                               ("3", "1", "64", "16"), ("4", "1", "64", "16")], planned
 
             # Cancelling stops the pusher at once.
             handle = send_goal(node, client,

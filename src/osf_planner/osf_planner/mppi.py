@@ -40,6 +40,8 @@ class MPPIConfig:
     iterations: int = 2            # MPPI updates per replan, each from the last's mean (ours)
     scene_samples: int = 0         # ours: at most this many samples in the updates a replan
                                    # makes from its scene after one looked ahead; 0 = samples
+    ahead_chunk: int = 200         # ours: a look-ahead rolls out this many sequences between
+                                   # looks for its scene, which cuts it short
 
     def __post_init__(self):
         if self.horizon < 1 or self.samples < 2 or self.iterations < 1:
@@ -51,6 +53,8 @@ class MPPIConfig:
         if self.scene_samples == 1 or self.scene_samples < 0:
             raise ValueError(f"scene_samples must be 0 (= samples) or at least 2, got "
                              f"{self.scene_samples}")
+        if self.ahead_chunk < 2:
+            raise ValueError(f"ahead_chunk must be at least 2, got {self.ahead_chunk}")
         if self.cost_scale not in ("range", "median"):
             raise ValueError(f"cost_scale must be 'range' or 'median', got {self.cost_scale!r}")
 
@@ -85,15 +89,26 @@ class MPPI:
 
     @torch.no_grad()
     def plan(self, rollout_cost: Callable[[torch.Tensor], torch.Tensor],
-             samples: int | None = None) -> torch.Tensor:
+             samples: int | None = None, stop: Callable[[], bool] | None = None
+             ) -> torch.Tensor:
         """Update and return the mean plan from ``samples`` (default the config's) sequences;
-        ``rollout_cost`` maps (S, H, D) actions to (S,)."""
+        ``rollout_cost`` maps (S, H, D) actions to (S,). With ``stop``, the sequences are
+        rolled out ``ahead_chunk`` at a time and the update is made from those rolled out when
+        ``stop()`` turns true (ours: a look-ahead cut short when its scene comes)."""
         c = self.config
         noise = correlated_noise(samples or c.samples, c.horizon, c.action_dims,
                                  c.noise_variance, c.beta, self.generator)
         actions = (self.mean[None] + noise).clamp(-c.action_limit, c.action_limit)
         actions[0] = self.mean.clamp(-c.action_limit, c.action_limit)  # the plan itself
-        costs = rollout_cost(actions)
+        if stop is None:
+            costs = rollout_cost(actions)
+        else:
+            chunk = c.ahead_chunk
+            parts = [rollout_cost(actions[:chunk])]
+            while len(parts) * chunk < len(actions) and not stop():
+                parts.append(rollout_cost(actions[len(parts) * chunk:(len(parts) + 1) * chunk]))
+            costs = torch.cat(parts)
+            actions = actions[:len(costs)]
         finite = torch.isfinite(costs)
         if not finite.any():
             raise FloatingPointError("every MPPI rollout's cost is NaN or infinite")

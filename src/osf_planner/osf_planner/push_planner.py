@@ -20,6 +20,7 @@ update takes is about proportional to its samples.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,6 +105,7 @@ class PushPlanner:
         self.plan: torch.Tensor | None = None
         self._last: tuple | None = None   # the last scene acted on, and its action
         self._looked_ahead = 0            # updates made since, from the predicted scene
+        self.ahead_samples = 0            # sequences the last look-ahead rolled out
 
     def set_goal(self, goal_poses) -> None:
         goal = np.asarray(goal_poses, dtype=np.float64)
@@ -114,10 +116,11 @@ class PushPlanner:
         self._last, self._looked_ahead = None, 0
 
     @torch.no_grad()
-    def improve(self, poses, pusher, bbox_min, bbox_max,
-                samples: int | None = None) -> torch.Tensor:
+    def improve(self, poses, pusher, bbox_min, bbox_max, samples: int | None = None,
+                stop: Callable[[], bool] | None = None) -> torch.Tensor:
         """One MPPI update of the whole plan from this scene (``samples`` sequences, default
-        the config's), nothing executed; the plan."""
+        the config's; with ``stop``, only those rolled out before it turned true), nothing
+        executed; the plan."""
         if self.goal is None:
             raise PlanningError("no goal set")
         n = self.goal.shape[0]
@@ -130,12 +133,13 @@ class PushPlanner:
                              self.cost.approach_gap)
 
         def rollout_cost(actions: torch.Tensor) -> torch.Tensor:
-            predicted, path = self.dynamics.rollout(poses.expand(s, n, 7), pusher.expand(s, 3),
-                                                    actions, lo.expand(s, n, 3),
-                                                    hi.expand(s, n, 3))
+            b = actions.shape[0]
+            predicted, path = self.dynamics.rollout(poses.expand(b, n, 7), pusher.expand(b, 3),
+                                                    actions, lo.expand(b, n, 3),
+                                                    hi.expand(b, n, 3))
             return goal_cost(predicted, self.goal, self.cost, path, target)
 
-        self.plan = self.mppi.plan(rollout_cost, s)
+        self.plan = self.mppi.plan(rollout_cost, s, stop)
         return self.plan
 
     def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
@@ -160,14 +164,17 @@ class PushPlanner:
         """The next replan's updates made so far, from the predicted scene."""
         return self._looked_ahead
 
-    def look_ahead(self) -> bool:
+    def look_ahead(self, stop: Callable[[], bool] | None = None) -> bool:
         """One of the next replan's updates, from the scene the dynamics predict the last
         action leads to; False when there is none left to make (no action yet, or all but
-        the one the next scene must get are made)."""
+        the one the next scene must get are made). ``stop``: true once the scene has come;
+        the update is then made from the sequences rolled out so far (200 at a time), so the
+        scene does not wait for the rest."""
         if self._last is None or self._looked_ahead >= self.mppi.config.iterations - 1:
             return False
-        self.improve(*self._predict(*self._last))
+        self.improve(*self._predict(*self._last), stop=stop)
         self._looked_ahead += 1
+        self.ahead_samples = len(self.mppi.last_costs)
         return True
 
     @torch.no_grad()

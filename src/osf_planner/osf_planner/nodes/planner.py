@@ -98,6 +98,9 @@ MPPI_PARAMETERS = {
     "scene_samples": "closed loop, looking ahead: at most this many samples in the updates a "
                      "replan makes from its scene once one was made from the prediction "
                      "(ours); 0 = samples",
+    "ahead_chunk": "closed loop, looking ahead: sequences rolled out between looks for the "
+                   "scene; one that comes cuts the look-ahead short, its update made from those "
+                   "rolled out (ours)",
 }
 EPISODE_PARAMETERS = {
     "timing": "lockstep: the world moves one action per command (the simulator); continuous: "
@@ -151,6 +154,7 @@ class Planner(Node):
         self._wait_said = False
         self._inbox: queue.Queue = queue.Queue()
         self._closing = threading.Event()
+        self._scene_came = threading.Event()   # a scene is queued: a look-ahead stops short
         self._look_ahead = None   # the running closed-loop planner's look_ahead, if enabled
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
@@ -212,8 +216,8 @@ class Planner(Node):
             self.get_logger().info(f"episode ended: {ep.message}")
         elif v is not None and self._look_ahead is not None and ep is not None and not ep.done:
             # While the world executes it and perception estimates the result: the next scene
-            # then waits only for the update left (queued events wait for this one).
-            self._look_ahead()
+            # then waits only for the update left; one that comes sooner cuts it short.
+            self._look_ahead(self._scene_came.is_set)
 
     # --- inputs: callbacks only convert and queue; the planning thread does the rest --------
     def _on_scene(self, msg: SceneState) -> None:
@@ -223,6 +227,7 @@ class Planner(Node):
             self.get_logger().error(f"ignoring scene: {err}", throttle_duration_sec=5.0)
             return
         stamp = conv.time_to_seconds(msg.header.stamp)
+        self._scene_came.set()
         self._inbox.put(("scene", (scene, stamp), time.monotonic()))
 
     def _on_pusher(self, msg: PointStamped) -> None:
@@ -258,6 +263,7 @@ class Planner(Node):
                 events = [self._inbox.get(timeout=0.2)]
             except queue.Empty:
                 continue
+            self._scene_came.clear()   # the scenes queued so far are taken now
             while True:
                 try:
                     events.append(self._inbox.get_nowait())
@@ -331,9 +337,10 @@ class Planner(Node):
             def act(poses, pusher, lo, hi, step):
                 t0, ahead = time.perf_counter(), planner.looked_ahead
                 v = planner.act(poses, pusher, lo, hi)
+                on = f" on {planner.ahead_samples} samples" if ahead else ""
                 self.get_logger().info(f"action {step + 1} planned in "
                                        f"{time.perf_counter() - t0:.2f} s ({ahead} of "
-                                       f"{config.iterations} updates looked ahead; "
+                                       f"{config.iterations} updates looked ahead{on}; "
                                        f"{len(planner.mppi.last_costs)} samples from the "
                                        f"scene)")
                 return v
