@@ -349,12 +349,13 @@ def test_looking_ahead_makes_the_first_update_from_the_predicted_scene(shipped_d
 def test_a_scene_that_comes_cuts_the_look_ahead_short(shipped_dynamics):
     """The look-ahead rolls its sequences out ``ahead_chunk`` at a time and asks between chunks
     whether the scene has come: the update is then made from those rolled out, so the scene
-    waits for one chunk, not for all of them. Never asked to stop, it is the update it was."""
+    waits for one chunk, not for all of them, and the scene's update rolls out the rest if
+    that is more than its own. Never asked to stop, it is the update it was."""
     model, _ = shipped_dynamics
     poses, pusher, lo, hi = (t[0].numpy() for t in scene([[0.0, 0.0]], [-0.065, 0.0]))
     goal = poses.copy()
     goal[0, 0] += 0.08
-    config = MPPIConfig(horizon=6, samples=32, iterations=2, ahead_chunk=8)
+    config = MPPIConfig(horizon=6, samples=32, iterations=2, scene_samples=8, ahead_chunk=8)
 
     def looked_ahead(stop):
         planner = PushPlanner(model, config, seed=0)
@@ -374,6 +375,10 @@ def test_a_scene_that_comes_cuts_the_look_ahead_short(shipped_dynamics):
     assert unasked.look_ahead()
     torch.testing.assert_close(whole.plan, unasked.plan)
     assert not torch.equal(cut.plan, whole.plan)
+    # The scene's update makes up the samples a cut look-ahead left: 32 - 16, not 8.
+    for planner, from_scene in ((cut, 16), (whole, 8)):
+        planner.act(poses, pusher, lo, hi)
+        assert len(planner.mppi.last_costs) == from_scene
     with pytest.raises(ValueError, match="ahead_chunk"):
         MPPIConfig(ahead_chunk=1)
 

@@ -16,7 +16,7 @@
     look_ahead: true          # closed loop: the first while the world executes (ours)
     scene_samples: 400        # closed loop, looking ahead: the update after the scene (ours);
                               # 0 = samples (800 x 30: 0.69-0.76 s an update, 400: 0.33 s)
-    ahead_chunk: 200          # looking ahead: sequences between looks for the scene, which
+    ahead_chunk: 100          # looking ahead: sequences between looks for the scene, which
                               # cuts the look-ahead short (ours)
     final_weight: 1.0
     orientation_weight: 0.0   # m of cost per rad

@@ -40,7 +40,7 @@ class MPPIConfig:
     iterations: int = 2            # MPPI updates per replan, each from the last's mean (ours)
     scene_samples: int = 0         # ours: at most this many samples in the updates a replan
                                    # makes from its scene after one looked ahead; 0 = samples
-    ahead_chunk: int = 200         # ours: a look-ahead rolls out this many sequences between
+    ahead_chunk: int = 100         # ours: a look-ahead rolls out this many sequences between
                                    # looks for its scene, which cuts it short
 
     def __post_init__(self):

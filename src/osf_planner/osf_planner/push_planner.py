@@ -15,7 +15,9 @@ updates left, from the scene it is given. The updates are the same in number and
 first starts from the model's guess of the state instead of its estimate, and the time from a
 scene to its command shrinks by one update. Those left may draw fewer samples
 (``scene_samples``): they correct a plan the look-ahead has already improved, and the time an
-update takes is about proportional to its samples.
+update takes is about proportional to its samples. A scene that comes while the look-ahead runs
+cuts it short (``MPPI.plan``'s ``stop``): its update is made from the sequences rolled out so
+far, and the scene's update rolls out those it left, where they are more than its own.
 """
 
 from __future__ import annotations
@@ -144,12 +146,14 @@ class PushPlanner:
 
     def act(self, poses, pusher, bbox_min, bbox_max) -> np.ndarray:
         """Replan from this scene (``iterations`` MPPI updates, less those ``look_ahead``
-        made, then with at most ``scene_samples`` samples) and return the first action
+        made, then with ``scene_samples`` samples, or the samples the last look-ahead did not
+        roll out where those are more) and return the first action
         (vx, vy), m/s, within bounds; the rest of the plan warm-starts the next call."""
         c = self.mppi.config
         samples = c.samples
         if self._looked_ahead and c.scene_samples:
-            samples = min(c.scene_samples, c.samples)
+            # A look-ahead its scene cut short leaves the samples it did not roll out to this.
+            samples = max(min(c.scene_samples, c.samples), c.samples - self.ahead_samples)
         for _ in range(max(1, c.iterations - self._looked_ahead)):
             plan = self.improve(poses, pusher, bbox_min, bbox_max, samples)
         action = plan[0].clamp(-c.action_limit, c.action_limit).numpy().astype(np.float64)
