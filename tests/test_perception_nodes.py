@@ -214,9 +214,12 @@ def test_estimator_without_a_model_file_stops_with_a_reason(ros_context, tmp_pat
     assert f"{tmp_path}/003_cracker_box.quick.kiloosf.pt does not exist" in out
 
 
-def test_estimator_light_model_sets_its_search_and_a_wrong_one_is_refused(ros_context, tmp_path):
+def test_estimator_light_model_sets_its_search_and_wrong_searches_are_refused(ros_context,
+                                                                              tmp_path):
     """One parameter picks the appendix's real spotlight search (50 x 15, sigma 7.5), read
-    before the models (the empty model folder then stops the node)."""
+    before the models (the empty model folder then stops the node); a wrong light model, or
+    tracking by appearance left separable (per-object losses need masks), stops it with the
+    parameters named."""
     _, domain_id = ros_context
     base = [executable("osf_perception", "estimator"), "--ros-args",
             "-p", f"model_dir:={tmp_path}", "-p", "objects:=['003_cracker_box']"]
@@ -229,6 +232,12 @@ def test_estimator_light_model_sets_its_search_and_a_wrong_one_is_refused(ros_co
         out = proc.output()
     assert proc.proc.returncode == 2
     assert "light.model must be one of ['real', 'sim'] or none, got 'spot'" in out, out
+    with NodeProcess([*base, "-p", "tracking.loss:=mse"], domain_id) as proc:
+        proc.proc.wait(60)
+        out = proc.output()
+    assert proc.proc.returncode == 2
+    assert "tracking.*: a separable search is one run per object at once, on the iou loss" \
+        in out, out
 
 
 def test_background_masks_without_names_through_the_graph(ros_context, estimator_command):
@@ -289,7 +298,8 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
     ingest = ingest_command("mask_frames:=first")
     estimator = [*estimator_command, "-p", "light.population:=50", "-p", "light.iterations:=3",
                  "-p", "background_topic:=true", "-p", "tracking.loss:=mse",
-                 "-p", "tracking.population:=500", "-p", "tracking.image_size:=32"]
+                 "-p", "tracking.population:=500", "-p", "tracking.image_size:=32",
+                 "-p", "tracking.separable:=false"]
     latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
                            "/osf/light": LightEstimate, "/osf/observation": Observation})
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")

@@ -21,6 +21,7 @@ nodes:
     params_files: [package://osf_perception/config/estimator.yaml]
     parameters: {background_topic: true, initial.population: 1000, initial.iterations: 20,
                  tracking.loss: mse, tracking.population: 500, tracking.image_size: 32,
+                 tracking.separable: false,  # per-object losses need masks in every frame
                  tracking.rest_prior: 0.0}   # free: the prior is unmeasured with appearance
     respawn: true
   planner:

@@ -1,9 +1,10 @@
 # Parameters of the estimator node; the searches are the appendix's (section 3.1, masks in all
 # frames) but for the initial one's iterations: 0 starts from the triangulated, yaw-swept mask
 # centroids with no joint search (ours; the appendix's 10 returned that start unchanged in the
-# estimation benchmark, for 26.6 s), and the refinement after it. For masks in the
-# first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse and tracking.image_size
-# 32, with background_dir set (the appearance loss renders over it).
+# estimation benchmark, for 26.6 s), and the refinement after it; tracking adds ours (separable
+# runs, start turns, the rest prior). For masks in the
+# first frame only: initial 1000 x 20, tracking 500 x 2 with loss mse, tracking.image_size 32
+# and tracking.separable false, with background_dir set (the appearance loss renders over it).
 /estimator:
   ros__parameters:
     objects: ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]

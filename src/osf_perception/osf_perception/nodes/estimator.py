@@ -170,7 +170,10 @@ class Estimator(Node):
                              f"{s.overlay_period}")
 
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
-            return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
+            try:
+                return declare_settings(self, defaults, SEARCH_PARAMETERS, prefix=f"{prefix}.")
+            except ValueError as err:
+                raise ValueError(f"{prefix}.*: {err}") from err
 
         light_model = declare(self, "light.model", "sim", "sim (a distant light, appendix 3.2), "
                               "real (a 7-D spotlight, appendix 7) or none (keep the default "
