@@ -110,18 +110,30 @@ def running(launcher) -> bool:
     return False
 
 
-def run_episode(node, watcher, launcher, reset, action, seed, drop=False, kill_after=None):
+def run_episode(node, watcher, launcher, reset, action, seed, drop=False, kill_after=None,
+                first=False):
     """One episode of ACTIONS actions from seed's start scene; (error before, after) on the
     simulator's ground truth. Checks the lock-step and pusher-position promises on the way.
-    ``kill_after``: kill the estimator once the planner reports this many actions."""
+    ``kill_after``: kill the estimator once the planner reports this many actions; not
+    ``first``: the reset moves every object from where the last episode left it."""
+    before = conv.scene_to_arrays(watcher.truth[-1]) if watcher.truth else None
     answer = call_service(node, reset, ResetEpisode.Request(seed=seed), 60, attempt=15)
     assert answer.success, answer.message
     start, start_stamp = conv.scene_to_arrays(answer.scene), stamp_of(answer.scene)
-    # The estimator's scene of the reset state (after a reset its track is lost: it searches
-    # anew).
+    # The estimator's scene of the reset state: every object 17-32 cm from where it was, and
+    # the estimate there all the same (tracking from the masks' moved centres, the narrow
+    # search or the initial one), judged on the simulator.
     spin_until(node, lambda: any(abs(stamp_of(s) - start_stamp) < 1e-6
                                  for s in watcher.scenes) or launcher.poll(),
                150, f"seed {seed}: the estimate of the start scene")
+    first = conv.scene_to_arrays(next(s for s in watcher.scenes
+                                      if abs(stamp_of(s) - start_stamp) < 1e-6))
+    order = [first.names.index(n) for n in start.names]
+    off = np.linalg.norm(first.poses[order, :2] - start.poses[:, :2], axis=1)
+    assert off.max() < 0.02, (seed, off)
+    if not first:
+        moved = np.linalg.norm(start.poses[:, :2] - before.poses[:, :2], axis=1)
+        assert moved.min() > 0.1, (seed, moved)
     goal = goal_near_the_pusher(start)
     watcher.drop_next, watcher.relayed = drop, 0
     commands, feedback = watcher.commands, []
@@ -179,7 +191,8 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
                    and not launcher.poll(), 120, "the bridge and the planner")
         for i, seed in enumerate(SEEDS):
             report[seed] = run_episode(node, watcher, launcher, reset, action, seed,
-                                       drop=i == 0, kill_after=3 if i == 1 else None)
+                                       drop=i == 0, kill_after=3 if i == 1 else None,
+                                       first=i == 0)
         assert all(after < before for before, after in report.values()), report
         assert watcher.dropped == 1
         assert watcher.camera_info is not None
@@ -190,9 +203,5 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
         codes = launcher.stop()
         print("episodes, seed: (mean error before, after):", report)
     assert all(c == 0 for c in codes.values()), codes
-    log = (tmp_path / "logs" / "estimator.log").read_text()
-    # each reset noticed: objects off their masks, found by the narrow search or searched anew
-    noticed = log.count("off the masks") + log.count("the track was lost")
-    assert noticed >= len(SEEDS) - 1, log[-3000:]
     planner = (tmp_path / "logs" / "planner.log").read_text()
     assert "waiting (lock-step; is the estimator running?)" in planner, planner[-3000:]
