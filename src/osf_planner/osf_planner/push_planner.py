@@ -172,8 +172,8 @@ class PushPlanner:
         """One of the next replan's updates, from the scene the dynamics predict the last
         action leads to; False when there is none left to make (no action yet, or all but
         the one the next scene must get are made). ``stop``: true once the scene has come;
-        the update is then made from the sequences rolled out so far (200 at a time), so the
-        scene does not wait for the rest."""
+        the update is then made from the sequences rolled out so far (``ahead_chunk`` at a
+        time), so the scene does not wait for the rest."""
         if self._last is None or self._looked_ahead >= self.mppi.config.iterations - 1:
             return False
         self.improve(*self._predict(*self._last), stop=stop)
