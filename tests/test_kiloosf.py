@@ -168,6 +168,32 @@ def test_batched_render_equals_one_by_one(trained):
         np.testing.assert_array_equal(batch.labels[b].numpy(), one.labels.numpy())
 
 
+def test_a_scene_of_different_objects_renders_each_as_it_renders_alone(shipped_models):
+    """Where an object of a scene of three different ones shows alone, the scene's render is
+    that object's own render (its colours, its label): no object is drawn with another's grids
+    or networks, or under another's pose."""
+    from scipy.spatial.transform import Rotation
+
+    from osf_common.task import TASK_OBJECTS
+
+    models = [shipped_models(n) for n in TASK_OBJECTS]
+    poses = np.stack([[x, y, object_spec(n).dimensions[2] / 2,
+                       *Rotation.from_euler("z", yaw).as_quat()]
+                      for n, x, y, yaw in zip(TASK_OBJECTS, (-0.12, 0.0, 0.13), (0.02, -0.05, 0.03),
+                                              (0.3, 1.2, -0.7), strict=True)])
+    _, cams = rig_cameras(64)
+    scene = render_views(models, poses, cams)
+    alone = [render_views([m], p[None], cams) for m, p in zip(models, poses, strict=True)]
+    for i, own in enumerate(alone):
+        shows = own.alpha.numpy() > 0.01
+        for j, other in enumerate(alone):
+            if j != i:
+                shows &= other.alpha.numpy() < 1e-4
+        assert shows.sum() > 40
+        np.testing.assert_allclose(scene.rgb.numpy()[shows], own.rgb.numpy()[shows], atol=1e-5)
+        assert (scene.labels.numpy()[shows & (own.labels.numpy() == 1)] == i + 1).all()
+
+
 def test_views_traced_once_shade_as_rendered_under_each_light(trained):
     """The light search traces its held poses once and shades every candidate light: each
     shading must be the render under that light (a spotlight, shadows, several chunks)."""
