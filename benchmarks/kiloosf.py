@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -119,9 +120,13 @@ def main() -> None:
     fig["train_minutes_per_object"] = float(np.mean([r["seconds_total"] for r in reports]) / 60)
     fig["model_mb_per_object"] = float(np.mean([model_path(cache, n, preset.name).stat().st_size
                                                 for n in OBJECTS]) / 2**20)
-    fig["per_object"] = {n: {k: r[k] for k in ("psnr_db", "psnr_object_pixels_db",
-                                                "seconds_total", "networks", "model_mb",
-                                                "bbox_min", "bbox_max")}
+    fig["per_object"] = {n: {**{k: r[k] for k in ("psnr_db", "psnr_object_pixels_db",
+                                                   "seconds_total", "networks", "model_mb",
+                                                   "bbox_min", "bbox_max")},
+                             # When the model file was written: its training time is that day's.
+                             "trained_utc": datetime.fromtimestamp(
+                                 model_path(cache, n, preset.name).stat().st_mtime,
+                                 UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
                          for n, r in zip(OBJECTS, reports, strict=True)}
     bar.update()
     bar.close()
@@ -140,6 +145,9 @@ def main() -> None:
                   "PyBullet baseline: TinyRenderer, same scene and camera, no shadows",
         "silhouettes": f"{args.candidates} candidate scenes (poses jittered by 1 cm) x 3 cameras "
                        "at 128x128 in one batched call",
+        "training": "train_minutes_per_object and seconds_total are the model files' own reports "
+                    "(train_kiloosf's wall time when each was trained, trained_utc; unless "
+                    "--retrain, not timed in this run)",
         "torch_threads": torch.get_num_threads()})
 
 

@@ -194,6 +194,43 @@ def test_a_scene_of_different_objects_renders_each_as_it_renders_alone(shipped_m
         assert (scene.labels.numpy()[shows & (own.labels.numpy() == 1)] == i + 1).all()
 
 
+def test_renders_cull_to_the_boxes_projections_without_losing_a_pixel(shipped_models):
+    """render_views traces only pixels inside the projections of the objects' boxes: it must
+    equal tracing every pixel's ray, for an object beside the camera (its box partly behind
+    it: no projection bounds it) and, in another scene of the batch, one half out of the image
+    and one in the middle."""
+    from scipy.spatial.transform import Rotation
+
+    from osf_common.task import TASK_OBJECTS
+    from osf_perception.kiloosf.rays import camera_rays
+    from osf_perception.kiloosf.renderer import render_rays
+
+    models = [shipped_models(n) for n in TASK_OBJECTS]
+    _, cams = rig_cameras(64)
+    cam = cams[0]
+    cam_pose = np.asarray(cam.table_from_camera)
+    to_table = Rotation.from_quat(cam_pose[3:]).as_matrix()
+    edge_ray = to_table @ np.array([(63.5 - cam.intrinsics.k[0, 2]) / cam.intrinsics.k[0, 0],
+                                    0.0, 1.0])
+    beside = [*(cam_pose[:3] + to_table @ [0.0, 0.12, 0.06]), 0.0, 0.0, 0.0, 1.0]
+    at_edge = [*(cam_pose[:3] + 0.45 * edge_ray / np.linalg.norm(edge_ray)), 0.0, 0.0, 0.0, 1.0]
+    middle = [0.02, -0.03, object_spec(TASK_OBJECTS[2]).dimensions[2] / 2, 0.0, 0.0, 0.0, 1.0]
+    away = [[5.0 + i, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] for i in range(3)]
+    poses = np.array([[beside, away[1], away[2]], [away[0], at_edge, middle]])
+    culled = render_views(models, poses, [cam])
+    origins, dirs = camera_rays(cam.intrinsics.k, cam.table_from_camera, 64, 64)
+    with torch.no_grad():
+        rgb, _, labels, _ = render_rays(models, poses, origins.repeat(2, 1), dirs.repeat(2, 1),
+                                        torch.arange(2).repeat_interleave(64 * 64),
+                                        RenderLight())
+    np.testing.assert_array_equal(culled.labels.numpy().reshape(-1), labels.numpy())
+    np.testing.assert_allclose(culled.rgb.numpy().reshape(-1, 3), rgb.numpy(), atol=1e-6)
+    drawn = labels.numpy().reshape(2, 64, 64)
+    assert (drawn[0] == 1).sum() > 20
+    assert (drawn[1, :, -1] == 2).any() and (drawn[1, :, :48] == 2).sum() == 0
+    assert (drawn[1] == 3).sum() > 20
+
+
 def test_views_traced_once_shade_as_rendered_under_each_light(trained):
     """The light search traces its held poses once and shades every candidate light: each
     shading must be the render under that light (a spotlight, shadows, several chunks)."""

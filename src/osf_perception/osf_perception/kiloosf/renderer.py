@@ -13,6 +13,7 @@ light optimisers need.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -278,23 +279,65 @@ def _scenes(models, poses, cameras: list[CameraArrays]) -> tuple[np.ndarray, tup
     return poses, (poses.shape[0], len(cameras), h, w), single
 
 
+def _box_rectangles(models: list[KiloOSF], rot: torch.Tensor, trans: torch.Tensor,
+                    cameras: list[CameraArrays]) -> torch.Tensor:
+    """(B, V, N, 4) pixel bounds [u_min, u_max, v_min, v_max] of each object's box in each
+    camera, a pixel of margin all round; the whole plane where a corner is not in front of the
+    camera. A pixel whose ray meets a box lies in the box's projection, inside these bounds."""
+    unit = torch.tensor([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=torch.float32)
+    lo = torch.stack([m.grid_min for m in models])                         # (N, 3)
+    hi = torch.stack([m.grid_max for m in models])
+    corners = lo[:, None] + unit * (hi - lo)[:, None]                      # (N, 8, 3)
+    table = torch.einsum("bnij,nkj->bnki", rot, corners) + trans[:, :, None]  # (B, N, 8, 3)
+    out = []
+    for cam in cameras:
+        r_cam, t_cam = pose_rt(cam.table_from_camera)
+        k = torch.as_tensor(cam.intrinsics.k, dtype=torch.float32)
+        c = (table - t_cam) @ r_cam                                         # camera frame
+        z = c[..., 2].clamp(min=1e-6)
+        u = k[0, 0] * c[..., 0] / z + k[0, 2]
+        v = k[1, 1] * c[..., 1] / z + k[1, 2]
+        rect = torch.stack([u.amin(-1) - 1, u.amax(-1) + 1, v.amin(-1) - 1, v.amax(-1) + 1], -1)
+        behind = (c[..., 2] <= 1e-6).any(-1)
+        whole = torch.tensor([-float("inf"), float("inf"), -float("inf"), float("inf")])
+        out.append(torch.where(behind[..., None], whole, rect))
+    return torch.stack(out, 1)
+
+
+def _pixel_rays(cam: CameraArrays, width: int, height: int):
+    """``camera_rays`` of a camera, kept for its next render (a camera rarely moves)."""
+    k = np.asarray(cam.intrinsics.k, dtype=np.float64)
+    pose = np.asarray(cam.table_from_camera, dtype=np.float64)
+    return _cached_rays(k.tobytes(), pose.tobytes(), width, height)
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_rays(k: bytes, pose: bytes, width: int, height: int):
+    return camera_rays(np.frombuffer(k).reshape(3, 3), np.frombuffer(pose), width, height)
+
+
 def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[CameraArrays],
                    shape: tuple, settings: RenderSettings):
     """Per chunk of the camera rays that meet some object's box: their flat indices into
     ``shape`` (B, V, H, W) flattened and their RayTrace, chunk after chunk (a chunk's samples
     are let go once used)."""
     b, v, h, w = shape
-    rays = [camera_rays(c.intrinsics.k, c.table_from_camera, w, h) for c in cameras]
-    origins = torch.stack([r[0] for r in rays])                       # (V, HW, 3)
-    dirs = torch.stack([r[1] for r in rays])
+    rays = [_pixel_rays(c, w, h) for c in cameras]
+    origins = torch.stack([r[0] for r in rays]).reshape(-1, 3)            # (V * HW, 3)
+    dirs = torch.stack([r[1] for r in rays]).reshape(-1, 3)
     rot, trans = pose_rt(poses)
+    rects = _box_rectangles(models, rot, trans, cameras)                    # (B, V, N, 4)
+    us, vs = torch.arange(w, dtype=torch.float32), torch.arange(h, dtype=torch.float32)
     per_pass = max(1, settings.max_rays_per_pass // (v * h * w))
     for b0 in range(0, b, per_pass):
-        scenes = torch.arange(b0, min(b0 + per_pass, b))
-        o = origins[None].expand(len(scenes), v, h * w, 3).reshape(-1, 3)
-        d = dirs[None].expand(len(scenes), v, h * w, 3).reshape(-1, 3)
-        scene = scenes.repeat_interleave(v * h * w)
-        # Only rays that meet some object's box need the full treatment.
+        rect = rects[b0:b0 + per_pass, ..., None]                           # (S, V, N, 4, 1)
+        # Only pixels inside some box's bounds can meet it; of those, the rays that do.
+        inside = (((us >= rect[..., 0, :]) & (us <= rect[..., 1, :]))[..., None, :]
+                  & ((vs >= rect[..., 2, :]) & (vs <= rect[..., 3, :]))[..., :, None])
+        near = torch.nonzero(inside.any(2).reshape(-1)).squeeze(1)          # into (S, V, H, W)
+        pixel = near % (v * h * w)
+        o, d = origins.index_select(0, pixel), dirs.index_select(0, pixel)
+        scene = near // (v * h * w) + b0
         meets = torch.zeros(o.shape[0], dtype=torch.bool)
         for i, model in enumerate(models):
             r, tr = _pose_of(rot, trans, scene, i)
@@ -304,9 +347,9 @@ def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[Camer
         idx = torch.nonzero(meets).squeeze(1)
         for start in range(0, idx.numel(), settings.chunk):
             sel = idx[start:start + settings.chunk]
-            yield sel + b0 * v * h * w, trace_rays(models, poses, o.index_select(0, sel),
-                                                    d.index_select(0, sel),
-                                                    scene.index_select(0, sel), settings)
+            yield near.index_select(0, sel) + b0 * v * h * w, trace_rays(
+                models, poses, o.index_select(0, sel), d.index_select(0, sel),
+                scene.index_select(0, sel), settings)
 
 
 def _assembled(shaded, shape: tuple, single: bool, settings: RenderSettings) -> RenderResult:
