@@ -313,7 +313,8 @@ def _pixel_rays(cam: CameraArrays, width: int, height: int):
 
 @functools.lru_cache(maxsize=16)
 def _cached_rays(k: bytes, pose: bytes, width: int, height: int):
-    return camera_rays(np.frombuffer(k).reshape(3, 3), np.frombuffer(pose), width, height)
+    return camera_rays(np.frombuffer(k).reshape(3, 3).copy(), np.frombuffer(pose).copy(), width,
+                       height)
 
 
 def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[CameraArrays],
