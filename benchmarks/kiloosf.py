@@ -118,15 +118,14 @@ def main() -> None:
     fig["psnr_heldout_object_pixels_db"] = float(np.mean(
         [r["psnr_object_pixels_db"] for r in reports]))
     fig["train_minutes_per_object"] = float(np.mean([r["seconds_total"] for r in reports]) / 60)
-    fig["model_mb_per_object"] = float(np.mean([model_path(cache, n, preset.name).stat().st_size
-                                                for n in OBJECTS]) / 2**20)
+    files = {n: model_path(cache, n, preset.name).stat() for n in OBJECTS}
+    fig["model_mb_per_object"] = float(np.mean([f.st_size for f in files.values()]) / 2**20)
     fig["per_object"] = {n: {**{k: r[k] for k in ("psnr_db", "psnr_object_pixels_db",
                                                    "seconds_total", "networks", "model_mb",
                                                    "bbox_min", "bbox_max")},
                              # When the model file was written: its training time is that day's.
                              "trained_utc": datetime.fromtimestamp(
-                                 model_path(cache, n, preset.name).stat().st_mtime,
-                                 UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+                                 files[n].st_mtime, UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
                          for n, r in zip(OBJECTS, reports, strict=True)}
     bar.update()
     bar.close()

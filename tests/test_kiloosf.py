@@ -47,10 +47,10 @@ def rig_cameras(size=128):
     return sims, [CameraArrays(s.name, s.intrinsics, s.table_from_camera) for s in sims]
 
 
-def standing(x=0.0, y=0.0, yaw=0.3):
+def standing(x=0.0, y=0.0, yaw=0.3, name=OBJECT):
     from scipy.spatial.transform import Rotation
 
-    z = object_spec(OBJECT).dimensions[2] / 2
+    z = object_spec(name).dimensions[2] / 2
     return np.array([x, y, z, *Rotation.from_euler("z", yaw).as_quat()])
 
 
@@ -172,13 +172,10 @@ def test_a_scene_of_different_objects_renders_each_as_it_renders_alone(shipped_m
     """Where an object of a scene of three different ones shows alone, the scene's render is
     that object's own render (its colours, its label): no object is drawn with another's grids
     or networks, or under another's pose."""
-    from scipy.spatial.transform import Rotation
-
     from osf_common.task import TASK_OBJECTS
 
     models = [shipped_models(n) for n in TASK_OBJECTS]
-    poses = np.stack([[x, y, object_spec(n).dimensions[2] / 2,
-                       *Rotation.from_euler("z", yaw).as_quat()]
+    poses = np.stack([standing(x, y, yaw, n)
                       for n, x, y, yaw in zip(TASK_OBJECTS, (-0.12, 0.0, 0.13), (0.02, -0.05, 0.03),
                                               (0.3, 1.2, -0.7), strict=True)])
     _, cams = rig_cameras(64)
@@ -214,7 +211,7 @@ def test_renders_cull_to_the_boxes_projections_without_losing_a_pixel(shipped_mo
                                     0.0, 1.0])
     beside = [*(cam_pose[:3] + to_table @ [0.0, 0.12, 0.06]), 0.0, 0.0, 0.0, 1.0]
     at_edge = [*(cam_pose[:3] + 0.45 * edge_ray / np.linalg.norm(edge_ray)), 0.0, 0.0, 0.0, 1.0]
-    middle = [0.02, -0.03, object_spec(TASK_OBJECTS[2]).dimensions[2] / 2, 0.0, 0.0, 0.0, 1.0]
+    middle = standing(0.02, -0.03, 0.0, TASK_OBJECTS[2])
     away = [[5.0 + i, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] for i in range(3)]
     poses = np.array([[beside, away[1], away[2]], [away[0], at_edge, middle]])
     culled = render_views(models, poses, [cam])
