@@ -24,6 +24,8 @@ from osf_perception.kiloosf.training import (
     TrainPreset,
     fit,
     load_views,
+    silhouette_bands,
+    training_rays,
 )
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.catalogue import object_spec
@@ -298,8 +300,6 @@ def test_training_resumes_from_its_checkpoint(trained, tmp_path):
     model, _, cache = trained
     tiny = dataclasses.replace(PRESETS["quick"], iterations=6, batch_rays=64, checkpoint_every=3)
     views = load_views(next((cache / "views").glob(f"{OBJECT}_600x*")))
-    from osf_perception.kiloosf.training import training_rays
-
     rays = training_rays(model, views, 50, seed=0, progress=False)
     fresh = KiloOSF(OBJECT, model.grid_min, model.grid_max, model.occupancy, model.config)
     ckpt = tmp_path / "run.checkpoint.pt"
@@ -313,6 +313,37 @@ def test_training_resumes_from_its_checkpoint(trained, tmp_path):
     assert torch.load(ckpt, weights_only=True)["iteration"] == 6
     assert info["history"][-1][0] == 5
     assert isinstance(tiny, TrainPreset) and not math.isnan(info["history"][-1][1])
+
+
+def test_silhouette_bands_are_three_pixels_each_side_of_the_edge():
+    mask = np.zeros((40, 40), np.uint8)
+    mask[10:30, 10:30] = 1
+    inside, outside = silhouette_bands(mask)
+    assert inside.sum() == 20**2 - 14**2 and (mask[inside] == 1).all()
+    assert outside.sum() == 26**2 - 20**2 and (mask[outside] == 0).all()
+
+
+def test_edge_rays_are_object_rays_drawn_from_inside_the_silhouette(trained):
+    from osf_perception.kiloosf.rays import pose_rt
+
+    model, _, cache = trained
+    views = load_views(next((cache / "views").glob(f"{OBJECT}_600x*")))
+    for v in range(3):
+        one = dataclasses.replace(views, **{f: getattr(views, f)[v:v + 1] for f in (
+            "rgb", "mask", "depth", "k", "poses", "light")})
+        plain = training_rays(model, one, 50, seed=v, progress=False)
+        more = training_rays(model, one, 50, seed=v, progress=False, edge_rays_per_view=30)
+        n = plain["o"].shape[0]
+        for key in plain:  # the draws of the recipe without the band come first, unchanged
+            torch.testing.assert_close(more[key][:n], plain[key][:n])
+        extra = {k: x[n:] for k, x in more.items()}
+        assert extra["o"].shape[0] == 30 and (extra["mask"] == 1).all()
+        # Each extra ray's pixel lies in the inner band: project a point of it into the view.
+        rot, trans = pose_rt(one.poses[0])
+        cam = (extra["o"] + extra["d"] * extra["t_depth"][:, None] - trans) @ rot
+        uv = (cam / cam[:, 2:]) @ torch.as_tensor(one.k[0], dtype=torch.float32).T
+        u, w = uv[:, 0].round().long().numpy(), uv[:, 1].round().long().numpy()
+        assert silhouette_bands(one.mask[0])[0][w, u].all()
 
 
 def test_shadow_rays_darken_what_another_object_hides_from_the_light(trained):

@@ -53,6 +53,9 @@ class TrainPreset:
     iterations: int
     batch_rays: int
     rays_per_view: int         # object rays drawn per view (plus a band around the silhouette)
+    # Extra object rays per view from the band just inside the silhouette, where most of the
+    # held-out error lies (0: every object pixel equally likely, the recipe before).
+    edge_rays_per_view: int = 0
     learning_rate: float = 5e-3
     final_learning_rate: float = 5e-4
     heldout_views: int = 16
@@ -67,7 +70,7 @@ PRESETS = {
     "quick": TrainPreset("quick", views=600, view_size=128, iterations=800, batch_rays=2048,
                          rays_per_view=1500, heldout_views=8),
     "full": TrainPreset("full", views=1000, view_size=256, iterations=3000, batch_rays=4096,
-                        rays_per_view=3000),
+                        rays_per_view=3000, edge_rays_per_view=1000),
 }
 
 
@@ -160,23 +163,37 @@ def _view_rays(views: Views, v: int, pixels: np.ndarray):
     return trans.expand_as(d), d, z * norm  # depth along the unit ray
 
 
+BAND = np.ones((7, 7), np.uint8)  # the silhouette's bands are 3 pixels wide
+
+
+def silhouette_bands(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bands (H, W) bool just inside and just outside a mask's silhouette."""
+    inside = mask > 0
+    return inside & ~(cv2.erode(mask, BAND) > 0), (cv2.dilate(mask, BAND) > 0) & ~inside
+
+
+def _draw(rng: np.random.Generator, where: np.ndarray, count: int) -> np.ndarray:
+    """Up to ``count`` distinct pixels (u, v) of a bool image, drawn uniformly."""
+    px = np.argwhere(where)[:, ::-1]
+    return px[rng.choice(len(px), min(count, len(px)), replace=False)]
+
+
 @torch.no_grad()
 def training_rays(model: KiloOSF, views: Views, rays_per_view: int, seed: int,
-                  progress: bool = True) -> dict:
-    """Rays of every view that meet the occupancy: object pixels and a band around them."""
+                  progress: bool = True, edge_rays_per_view: int = 0) -> dict:
+    """Rays of every view that meet the occupancy: object pixels, a band around them and, with
+    ``edge_rays_per_view``, more from the band just inside the silhouette."""
     rng = np.random.default_rng(seed)
     out = {k: [] for k in ("o", "d", "t_hit", "t_depth", "rgb", "mask", "light")}
-    band = np.ones((7, 7), np.uint8)
     for v in tqdm(range(len(views.poses)), desc="training rays", unit="view", leave=False,
                   disable=not progress):
         mask = views.mask[v]
-        ring = (cv2.dilate(mask, band) > 0) & (mask == 0)
-        obj_px = np.argwhere(mask > 0)[:, ::-1]
-        ring_px = np.argwhere(ring)[:, ::-1]
-        take_obj = rng.choice(len(obj_px), min(rays_per_view, len(obj_px)), replace=False)
-        take_ring = rng.choice(len(ring_px), min(rays_per_view // 3, len(ring_px)),
-                               replace=False)
-        pixels = np.concatenate([obj_px[take_obj], ring_px[take_ring]])
+        edge, ring = silhouette_bands(mask)
+        # The same draws as before the edge band when it is off: object pixels, then the ring.
+        pixels = [_draw(rng, mask > 0, rays_per_view), _draw(rng, ring, rays_per_view // 3)]
+        if edge_rays_per_view:
+            pixels.append(_draw(rng, edge, edge_rays_per_view))
+        pixels = np.concatenate(pixels)
         if len(pixels) == 0:
             continue
         o, d, t_depth = _view_rays(views, v, pixels)
@@ -318,7 +335,8 @@ def train_object(name: str, preset: TrainPreset, cache: Path, seed: int = 0,
     occupancy = carve_occupancy(views, grid_min, grid_max, preset.model)
     torch.manual_seed(seed)
     model = KiloOSF(name, grid_min, grid_max, occupancy, preset.model)
-    rays = training_rays(model, views, preset.rays_per_view, seed, progress)
+    rays = training_rays(model, views, preset.rays_per_view, seed, progress,
+                         preset.edge_rays_per_view)
     t_rays = time.perf_counter()
     out_dir = cache / "kiloosf"
     fit_info = fit(model, rays, preset, views.background,
