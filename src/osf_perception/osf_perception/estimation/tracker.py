@@ -268,26 +268,15 @@ class Tracker:
                 turned[known, 3:] = (Rotation.from_euler("z", degrees, degrees=True)
                                      * Rotation.from_quat(moved[known, 3:])).as_quat()
                 candidates.append(turned)
-        return self._best_per_object(np.stack(candidates), obs)
+        return self._best_per_object(np.stack(candidates), obs)[0]
 
-    def _best_per_object(self, candidates: np.ndarray, obs: ObservedViews) -> np.ndarray:
+    def _best_per_object(self, candidates: np.ndarray,
+                         obs: ObservedViews) -> tuple[np.ndarray, np.ndarray]:
         """Per object, its pose in whichever of the scenes ``candidates`` (C, N, 7) matches
-        its masks best (the first of equals)."""
-        best = np.argmin(object_losses(self.models, candidates, obs), axis=0)
-        return candidates[best, np.arange(candidates.shape[1])]
-
-    def _pick(self, poses: np.ndarray, other: np.ndarray,
-              obs: ObservedViews) -> tuple[np.ndarray, np.ndarray]:
-        """Per object, whether its pose in ``other`` (N, 7) matches its masks better than the
-        one in ``poses``, and both scenes' per-object losses (2, N) (two scenes rendered)."""
-        losses = object_losses(self.models, np.stack([poses, other]), obs)
-        return losses[1] < losses[0], losses
-
-    def _better_per_object(self, poses: np.ndarray, other: np.ndarray,
-                           obs: ObservedViews) -> np.ndarray:
-        """Per object, its pose in ``poses`` or in ``other``, whichever matches its masks
-        better."""
-        return self._best_per_object(np.stack([poses, other]), obs)
+        its masks best (the first of equals), and that pose's loss (N,); C scenes rendered."""
+        losses = object_losses(self.models, candidates, obs)
+        best, each = np.argmin(losses, axis=0), np.arange(candidates.shape[1])
+        return candidates[best, each], losses[best, each]
 
     @property
     def light_due(self) -> bool:
@@ -332,7 +321,7 @@ class Tracker:
             at_centres = tracked.poses.copy()
             seen = np.isfinite(centres[:, 0])
             at_centres[seen, :3] = centres[seen]
-            start = self._better_per_object(tracked.poses, at_centres, obs)
+            start = self._best_per_object(np.stack([tracked.poses, at_centres]), obs)[0]
             # Part of tracking: its rest prior, not the first estimate's.
             search = replace(s.refine, rest_prior=s.tracking.rest_prior)
             found = refine_estimate(replace(tracked, poses=start), self.models, obs, search,
@@ -400,7 +389,7 @@ class Tracker:
                               for m in self.models])
             far = np.linalg.norm(result.poses[:, :2] - found[:, :2], axis=1) > reach
             if far.any():
-                better = self._better_per_object(result.poses, found, obs)
+                better = self._best_per_object(np.stack([result.poses, found]), obs)[0]
                 result = replace(result, poses=np.where(far[:, None], better, result.poses))
         return self._refined(result, obs)
 
@@ -413,11 +402,9 @@ class Tracker:
     def _better_of(self, a: PoseEstimate, b: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
         """Per object, its pose in estimate ``a`` or ``b``, whichever matches its masks better;
         one estimate of both searches' time and renders."""
-        pick, losses = self._pick(a.poses, b.poses, obs)
-        return PoseEstimate(np.where(pick[:, None], b.poses, a.poses),
-                            float(np.where(pick, losses[1], losses[0]).sum()),
-                            a.seconds + b.seconds, a.renders + b.renders + 2,
-                            a.history + b.history)
+        poses, losses = self._best_per_object(np.stack([a.poses, b.poses]), obs)
+        return PoseEstimate(poses, float(losses.sum()), a.seconds + b.seconds,
+                            a.renders + b.renders + 2, a.history + b.history)
 
     def _search_anew(self, obs: ObservedViews, prior: np.ndarray | None = None
                      ) -> PoseEstimate:
