@@ -18,7 +18,7 @@ from osf_planner.propnet.rotations import (
     rotvec_to_quat,
     yaw_of,
 )
-from osf_planner.propnet.training import evaluate, reaching
+from osf_planner.propnet.training import PRESETS, evaluate, learning_rate, reaching
 from osf_planner.push_planner import PlanningError, PushPlanner, goal_cost
 from osf_sim_bridge.world import World
 
@@ -184,6 +184,20 @@ def test_training_keeps_the_windows_where_the_pusher_reaches_an_object():
     assert reaching(PropNetDynamics(), both).tolist() == [False, True]
 
 
+def test_the_full_preset_anneals_its_rate_and_the_appendix_keeps_it():
+    from dataclasses import replace
+
+    full = PRESETS["full"]
+    rates = [learning_rate(full, e) for e in range(full.epochs)]
+    assert rates[0] == full.learning_rate and all(np.diff(rates) < 0)
+    assert rates[full.epochs // 2] == pytest.approx(full.learning_rate / 2)
+    assert 0 < rates[-1] < 0.01 * full.learning_rate
+    appendix = replace(full, decay="none")
+    assert {learning_rate(appendix, e) for e in range(full.epochs)} == {3e-4}
+    with pytest.raises(ValueError, match="decay"):
+        replace(full, decay="linear")
+
+
 def test_model_files_round_trip_and_refuse_damage(tmp_path):
     model = PropNetDynamics(DynamicsConfig(hidden=16))
     model.set_normalisation(torch.rand(16), torch.rand(16) + 0.5, torch.rand(6), torch.rand(6))
@@ -269,6 +283,22 @@ def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(trained_d
     _, val = split(load_trajectories(data_dir(cache, preset, 0)), 0.1, 0)
     again = evaluate(PropNetDynamics.load(model_path(cache, preset.name)), val.windows(3))
     assert again["rollout_pos_err_mm"] == pytest.approx(report["rollout_pos_err_mm"], rel=1e-4)
+
+
+def test_training_sets_each_epochs_rate_from_the_schedule(tmp_path):
+    from dataclasses import replace
+
+    from osf_planner.propnet.training import fit
+    from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
+
+    preset = replace(PRESETS["quick"], trajectories=20, epochs=3, decay="cosine")
+    generate_push_data(tmp_path / "data", PushDataConfig(
+        preset.trajectories, preset.steps, seed=0, world=preset.world, scene=preset.scene),
+        progress=False)
+    fit(preset, tmp_path / "data", tmp_path / "model.pt", progress=False)
+    state = torch.load(tmp_path / "model.checkpoint.pt", map_location="cpu", weights_only=False)
+    last = state["optimiser"]["param_groups"][0]["lr"]
+    assert last == pytest.approx(learning_rate(preset, preset.epochs - 1)) == 7.5e-5
 
 
 def test_planner_acts_within_bounds_and_refuses_bad_scenes(shipped_dynamics):

@@ -1,5 +1,7 @@
 """Training the dynamics (appendix section 4): 3-step autoregressive rollouts, the loss the sum of
 the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best epoch kept.
+The full preset anneals the rate to 0 over its epochs (ours, ``decay``; "none" is the
+appendix's constant rate).
 
 State errors are measured in the units of one action's typical motion (the training data's
 standard deviation of planar displacement for positions, of yaw change for rotations), so
@@ -30,6 +32,8 @@ from osf_planner.propnet.rotations import rotation_between
 from osf_sim_bridge.scenes import SceneConfig
 from osf_sim_bridge.world import WorldConfig
 
+DECAYS = ("none", "cosine")
+
 
 @dataclass(frozen=True)
 class TrainPreset:
@@ -40,6 +44,8 @@ class TrainPreset:
     rollout: int = 3            # appendix section 4
     batch: int = 32             # appendix section 4
     learning_rate: float = 3e-4  # appendix section 4
+    decay: str = "none"         # appendix: a constant rate; ours in full: "cosine" anneals
+                                # it to 0 over the epochs
     validation: float = 0.1
     turn_scenes: bool = True    # ours: each training window turned by a random yaw
     box_growth: float = 0.0     # ours, off: each box side grown by U(0, this) m at training,
@@ -48,17 +54,22 @@ class TrainPreset:
     scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
     world: WorldConfig = field(default_factory=WorldConfig)
 
+    def __post_init__(self):
+        if self.decay not in DECAYS:
+            raise ValueError(f"decay must be one of {DECAYS}, not {self.decay!r}")
+
 
 # quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
 # actions, too few in a small set, so its short trajectories start the pusher among the objects
 # (and settle for 1 s instead of 1000 steps); full follows the appendix, which leaves the
-# number of trajectories open: 3000, since fewer left the model data-bound
-# (benchmarks/README.md).
+# number of trajectories open: 3000, since fewer left the model data-bound, and trains 40
+# epochs with the rate annealed (cosine), since at a constant rate the model was still
+# improving at epoch 30 (validation 0.60 -> 0.54 mm, benchmarks/README.md).
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
                          world=WorldConfig(settle_steps=240)),
-    "full": TrainPreset("full", trajectories=3000, steps=50, epochs=30),
+    "full": TrainPreset("full", trajectories=3000, steps=50, epochs=40, decay="cosine"),
 }
 
 
@@ -117,6 +128,25 @@ def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
             "no_motion_pos_err_mm": 1000 * still / count}
 
 
+def learning_rate(preset: TrainPreset, epoch: int) -> float:
+    """The rate of one epoch (0-based), a function of the epoch alone so a resumed run goes on
+    as it would have."""
+    if preset.decay == "cosine":
+        return preset.learning_rate * 0.5 * (1 + np.cos(np.pi * epoch / preset.epochs))
+    return preset.learning_rate
+
+
+def augmented(preset: TrainPreset, batch: Windows, rng: np.random.Generator) -> Windows:
+    """A training batch turned and its boxes grown at random, as the preset asks."""
+    if preset.turn_scenes:
+        batch = batch.turned(torch.as_tensor(rng.uniform(0, 2 * np.pi, len(batch))))
+    if preset.box_growth > 0:
+        shape = tuple(batch.bbox_min.shape)
+        batch = batch.grown(*(torch.as_tensor(rng.uniform(0, preset.box_growth, shape),
+                                              dtype=batch.bbox_min.dtype) for _ in range(2)))
+    return batch
+
+
 def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
         progress: bool = True) -> tuple[PropNetDynamics, dict]:
     """Train on the trajectories in ``data``; the best epoch is saved at ``out``."""
@@ -145,18 +175,13 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
                disable=not progress)
     for epoch in range(start, preset.epochs):
         model.train()
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(preset, epoch)
         order = torch.as_tensor(rng.permutation(len(train)))
         total = 0.0
         for s in tqdm(range(0, len(order), preset.batch), desc=f"epoch {epoch + 1}",
                       unit="batch", leave=False, disable=not progress):
-            batch = train.subset(order[s:s + preset.batch])
-            if preset.turn_scenes:
-                batch = batch.turned(torch.as_tensor(rng.uniform(0, 2 * np.pi, len(batch))))
-            if preset.box_growth > 0:
-                shape = tuple(batch.bbox_min.shape)
-                batch = batch.grown(*(torch.as_tensor(rng.uniform(0, preset.box_growth, shape),
-                                                      dtype=batch.bbox_min.dtype)
-                                      for _ in range(2)))
+            batch = augmented(preset, train.subset(order[s:s + preset.batch]), rng)
             loss = rollout_loss(model, batch)
             optimiser.zero_grad()
             loss.backward()
