@@ -3,7 +3,8 @@
 1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on a test split
    used for nothing else (as many trajectories as the validation split that picked the best
    epoch, made by the preset's recipe with their own data seed), beside `no_motion_pos_err_mm`
-   (predicting no motion) on the same windows (target: at most a quarter of it).
+   (predicting no motion) on the same windows (target: at most a quarter of it);
+   `rollout3_breakdown` splits that error by object and by how far the object truly moved.
 2. `replan_s_median`: one MPPI replan as the planner makes it (800 samples x horizon 30,
    3 objects, `iterations` updates), from the start scenes of the first trials, and
    `update_s_median` one update alone; the peer is the same replan with every sampled scene
@@ -21,6 +22,7 @@ Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--t
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import sys
@@ -37,7 +39,13 @@ from osf_common.task import EPISODE_ACTIONS
 from osf_planner.mppi import MPPIConfig
 from osf_planner.propnet.dataset import load_trajectories
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
-from osf_planner.propnet.training import PRESETS, TrainPreset, evaluate, train_dynamics
+from osf_planner.propnet.training import (
+    PRESETS,
+    TrainPreset,
+    evaluate,
+    final_errors,
+    train_dynamics,
+)
 from osf_planner.push_planner import CostConfig, PushPlanner
 from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
 from osf_sim_bridge.world import World
@@ -62,6 +70,35 @@ def test_split(preset: TrainPreset, cache: Path):
     generate_push_data(folder, PushDataConfig(n, preset.steps, seed=TEST_DATA_SEED,
                                               world=preset.world, scene=preset.scene))
     return load_trajectories(folder)
+
+
+# How far an object truly moved over a window, mm: the bins of the breakdown.
+MOTION_BINS_MM = (0.0, 1.0, 5.0, 20.0, 50.0, float("inf"))
+
+
+def _part(err: np.ndarray, still: np.ndarray, total: float) -> dict:
+    return {"object_windows": int(err.size), "rollout_mm": 1000 * float(err.mean()),
+            "no_motion_mm": 1000 * float(still.mean()),
+            "over_no_motion": float(err.mean() / still.mean()) if still.mean() > 0 else None,
+            "share_of_error": float(err.sum() / total)}
+
+
+def rollout_breakdown(model: PropNetDynamics, test, steps: int) -> dict:
+    """Where the test split's rollout error lies (per object, by how far the object truly
+    moved, how much the worst 5 % of object-windows carry): what the mean alone cannot say
+    about which change would lower it."""
+    err, still = (e.numpy() for e in final_errors(model, test.windows(steps)))
+    names = np.concatenate([test.names] * (len(err) // len(test)))
+    total = float(err.sum())
+    worst = np.sort(err.ravel())[::-1][: max(1, err.size // 20)]
+    bins = {}
+    for lo, hi in itertools.pairwise(MOTION_BINS_MM):
+        k = (still * 1000 >= lo) & (still * 1000 < hi)
+        bins[f"{lo:g}-{hi:g}"] = _part(err[k], still[k], total)
+    return {"worst_5pct_share_of_error": float(worst.sum() / total),
+            "by_true_motion_mm": bins,
+            "by_object": {n: _part(err[names == n], still[names == n], total)
+                          for n in sorted(set(names.ravel()))}}
 
 
 def standard_error(a: np.ndarray) -> float:
@@ -130,8 +167,10 @@ def main() -> None:
         model, _ = train_dynamics(preset, cache)
 
     # 1. Rollouts on the test split.
-    test = test_split(preset, cache).windows(preset.rollout)
+    test_trajectories = test_split(preset, cache)
+    test = test_trajectories.windows(preset.rollout)
     held_out = evaluate(model, test)
+    breakdown = rollout_breakdown(model, test_trajectories, preset.rollout)
 
     mppi, cost = MPPIConfig(), CostConfig()
     settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),
@@ -163,6 +202,7 @@ def main() -> None:
         "no_motion_pos_err_mm": held_out["no_motion_pos_err_mm"],
         "rollout3_over_no_motion": held_out["rollout_pos_err_mm"]
         / held_out["no_motion_pos_err_mm"],
+        "rollout3_breakdown": breakdown,
         "replan_s_median": statistics.median(ours),
         "update_s_median": statistics.median(one),
         "peer_dense_replan_s_median": statistics.median(peer),

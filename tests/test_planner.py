@@ -18,7 +18,13 @@ from osf_planner.propnet.rotations import (
     rotvec_to_quat,
     yaw_of,
 )
-from osf_planner.propnet.training import PRESETS, evaluate, learning_rate, reaching
+from osf_planner.propnet.training import (
+    PRESETS,
+    evaluate,
+    final_errors,
+    learning_rate,
+    reaching,
+)
 from osf_planner.push_planner import PlanningError, PushPlanner, goal_cost
 from osf_sim_bridge.world import World
 
@@ -281,8 +287,17 @@ def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(trained_d
     from osf_planner.propnet.model import model_path
     from osf_planner.propnet.training import data_dir
     _, val = split(load_trajectories(data_dir(cache, preset, 0)), 0.1, 0)
-    again = evaluate(PropNetDynamics.load(model_path(cache, preset.name)), val.windows(3))
+    saved, windows = PropNetDynamics.load(model_path(cache, preset.name)), val.windows(3)
+    again = evaluate(saved, windows)
     assert again["rollout_pos_err_mm"] == pytest.approx(report["rollout_pos_err_mm"], rel=1e-4)
+    # The per-object errors behind that mean, in small batches, are each object's own.
+    err, still = final_errors(saved, windows, batch=7)
+    with torch.no_grad():
+        poses, _ = saved.rollout(windows.poses[:, 0], windows.pusher[:, 0], windows.actions,
+                                 windows.bbox_min, windows.bbox_max)
+    final = windows.poses[:, -1, :, :3]
+    assert torch.allclose(err, torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1), atol=1e-6)
+    assert torch.equal(still, torch.linalg.norm(windows.poses[:, 0, :, :3] - final, dim=-1))
 
 
 def test_training_sets_each_epochs_rate_from_the_schedule(tmp_path):

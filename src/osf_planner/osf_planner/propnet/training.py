@@ -110,22 +110,31 @@ def rollout_loss(model: PropNetDynamics, w: Windows) -> torch.Tensor:
 
 
 @torch.no_grad()
-def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
-    """Validation loss and the mean position error after the rollout (mm), beside not moving."""
+def final_errors(model: PropNetDynamics, w: Windows, batch: int = 4096
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(W, N) each object's position error after the rollout (m), and that of predicting no
+    motion: the per-object figures behind the mean, to see where the error lies."""
     model.eval()
-    loss, err, still, count = 0.0, 0.0, 0.0, 0
+    err, still = [], []
     for s in range(0, len(w), batch):
         part = w.subset(slice(s, s + batch))
         poses, _ = model.rollout(part.poses[:, 0], part.pusher[:, 0], part.actions,
                                  part.bbox_min, part.bbox_max)
-        k = len(part)
-        loss += float(rollout_loss(model, part)) * k
         final = part.poses[:, -1, :, :3]
-        err += float(torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1).mean()) * k
-        still += float(torch.linalg.norm(part.poses[:, 0, :, :3] - final, dim=-1).mean()) * k
-        count += k
-    return {"loss": loss / count, "rollout_pos_err_mm": 1000 * err / count,
-            "no_motion_pos_err_mm": 1000 * still / count}
+        err.append(torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1))
+        still.append(torch.linalg.norm(part.poses[:, 0, :, :3] - final, dim=-1))
+    return torch.cat(err), torch.cat(still)
+
+
+@torch.no_grad()
+def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
+    """Validation loss and the mean position error after the rollout (mm), beside not moving."""
+    model.eval()
+    loss = sum(float(rollout_loss(model, w.subset(slice(s, s + batch)))) * min(batch, len(w) - s)
+               for s in range(0, len(w), batch))
+    err, still = final_errors(model, w, batch)
+    return {"loss": loss / len(w), "rollout_pos_err_mm": 1000 * float(err.mean()),
+            "no_motion_pos_err_mm": 1000 * float(still.mean())}
 
 
 def learning_rate(preset: TrainPreset, epoch: int) -> float:
