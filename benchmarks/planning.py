@@ -83,12 +83,13 @@ def _part(err: np.ndarray, still: np.ndarray, total: float) -> dict:
             "share_of_error": float(err.sum() / total)}
 
 
-def rollout_breakdown(model: PropNetDynamics, test, steps: int) -> dict:
+def rollout_breakdown(model: PropNetDynamics, windows, names: np.ndarray) -> dict:
     """Where the test split's rollout error lies (per object, by how far the object truly
     moved, how much the worst 5 % of object-windows carry): what the mean alone cannot say
-    about which change would lower it."""
-    err, still = (e.numpy() for e in final_errors(model, test.windows(steps)))
-    names = np.concatenate([test.names] * (len(err) // len(test)))
+    about which change would lower it. ``names`` (J, N) of the trajectories the windows were
+    cut from, which ``Trajectories.windows`` repeats once per start time."""
+    err, still = (e.numpy() for e in final_errors(model, windows))
+    names = np.concatenate([names] * (len(err) // len(names)))
     total = float(err.sum())
     worst = np.sort(err.ravel())[::-1][: max(1, err.size // 20)]
     bins = {}
@@ -170,7 +171,7 @@ def main() -> None:
     test_trajectories = test_split(preset, cache)
     test = test_trajectories.windows(preset.rollout)
     held_out = evaluate(model, test)
-    breakdown = rollout_breakdown(model, test_trajectories, preset.rollout)
+    breakdown = rollout_breakdown(model, test, test_trajectories.names)
 
     mppi, cost = MPPIConfig(), CostConfig()
     settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),

@@ -102,11 +102,29 @@ def reaching(model: PropNetDynamics, w: Windows) -> torch.Tensor:
     return keep
 
 
-def rollout_loss(model: PropNetDynamics, w: Windows) -> torch.Tensor:
-    """Sum over the rollout's steps of the state MSE."""
-    poses, _ = model.rollout(w.poses[:, 0], w.pusher[:, 0], w.actions, w.bbox_min, w.bbox_max)
+def rollout_loss(model: PropNetDynamics, w: Windows, poses: torch.Tensor | None = None
+                 ) -> torch.Tensor:
+    """Sum over the rollout's steps of the state MSE; ``poses`` the rollout's, when made."""
+    if poses is None:
+        poses, _ = model.rollout(w.poses[:, 0], w.pusher[:, 0], w.actions, w.bbox_min,
+                                 w.bbox_max)
     return sum(state_error(model, poses[:, k], w.poses[:, k + 1]).mean()
                for k in range(w.actions.shape[1]))
+
+
+def _rollouts(model: PropNetDynamics, w: Windows, batch: int):
+    """Each batch of windows with its rolled-out poses (the caller turns gradients off)."""
+    model.eval()
+    for s in range(0, len(w), batch):
+        part = w.subset(slice(s, s + batch))
+        yield part, model.rollout(part.poses[:, 0], part.pusher[:, 0], part.actions,
+                                  part.bbox_min, part.bbox_max)[0]
+
+
+def _final_errors(part: Windows, poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    final = part.poses[:, -1, :, :3]
+    return (torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1),
+            torch.linalg.norm(part.poses[:, 0, :, :3] - final, dim=-1))
 
 
 @torch.no_grad()
@@ -114,27 +132,23 @@ def final_errors(model: PropNetDynamics, w: Windows, batch: int = 4096
                  ) -> tuple[torch.Tensor, torch.Tensor]:
     """(W, N) each object's position error after the rollout (m), and that of predicting no
     motion: the per-object figures behind the mean, to see where the error lies."""
-    model.eval()
-    err, still = [], []
-    for s in range(0, len(w), batch):
-        part = w.subset(slice(s, s + batch))
-        poses, _ = model.rollout(part.poses[:, 0], part.pusher[:, 0], part.actions,
-                                 part.bbox_min, part.bbox_max)
-        final = part.poses[:, -1, :, :3]
-        err.append(torch.linalg.norm(poses[:, -1, :, :3] - final, dim=-1))
-        still.append(torch.linalg.norm(part.poses[:, 0, :, :3] - final, dim=-1))
+    err, still = zip(*(_final_errors(part, poses) for part, poses in _rollouts(model, w, batch)),
+                     strict=True)
     return torch.cat(err), torch.cat(still)
 
 
 @torch.no_grad()
 def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
-    """Validation loss and the mean position error after the rollout (mm), beside not moving."""
-    model.eval()
-    loss = sum(float(rollout_loss(model, w.subset(slice(s, s + batch)))) * min(batch, len(w) - s)
-               for s in range(0, len(w), batch))
-    err, still = final_errors(model, w, batch)
-    return {"loss": loss / len(w), "rollout_pos_err_mm": 1000 * float(err.mean()),
-            "no_motion_pos_err_mm": 1000 * float(still.mean())}
+    """Validation loss and the mean position error after the rollout (mm), beside not moving;
+    one rollout per batch serves both."""
+    loss, err, still = 0.0, [], []
+    for part, poses in _rollouts(model, w, batch):
+        loss += float(rollout_loss(model, part, poses)) * len(part)
+        e, s = _final_errors(part, poses)
+        err.append(e)
+        still.append(s)
+    return {"loss": loss / len(w), "rollout_pos_err_mm": 1000 * float(torch.cat(err).mean()),
+            "no_motion_pos_err_mm": 1000 * float(torch.cat(still).mean())}
 
 
 def learning_rate(preset: TrainPreset, epoch: int) -> float:
