@@ -14,6 +14,7 @@ from osf_sim_bridge.datagen import (
     object_views_main,
     push_data_main,
 )
+from osf_sim_bridge.scenes import PushRecipe, aimed_push
 from osf_sim_bridge.world import WorldConfig
 
 NAMES = ("003_cracker_box", "004_sugar_box", "006_mustard_bottle", "010_potted_meat_can")
@@ -68,6 +69,49 @@ def test_other_settings_do_not_mix_into_a_dataset(tmp_path):
         generate_push_data(tmp_path, small_push_config(seed=1), progress=False)
     assert generate_push_data(tmp_path, small_push_config(seed=1), overwrite=True,
                               progress=False) == 3
+
+
+def test_aimed_pushes_head_for_a_point_of_an_object_box():
+    rng = np.random.default_rng(0)
+    recipe = PushRecipe("aimed", margin=0.02)
+    # One box 6 x 4 cm at (0.1, 0), turned 90 degrees: 4 cm along x, 6 cm along y.
+    poses = np.array([[0.1, 0.0, 0.05, 0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]])
+    lo, hi = np.array([[-0.03, -0.02, -0.05]]), np.array([[0.03, 0.02, 0.05]])
+    pusher = np.array([-0.1, 0.0, 0.002])
+    v = np.array([aimed_push(rng, pusher, poses, lo, hi, recipe) for _ in range(300)])
+    speed = np.linalg.norm(v, axis=1)
+    assert np.all((speed >= 0.03 - 1e-9) & (speed <= 0.3 + 1e-9))
+    # Where each line from the pusher crosses the box's centre line x = 0.1: aim points lie at
+    # x >= 0.06 and |y| <= 0.05, 0.16 m or more from the pusher.
+    y = pusher[1] + v[:, 1] / v[:, 0] * (0.1 - pusher[0])
+    assert np.all(v[:, 0] > 0) and np.abs(y).max() <= 0.05 * 0.2 / 0.16 + 1e-9
+    assert np.abs(y).max() > 0.03          # grazes beside the box too, not only centre pushes
+    # Nothing within reach: the appendix's uniform pushes.
+    away = poses.copy()
+    away[0, :2] = [0.35, 0.0]
+    v = np.array([aimed_push(rng, pusher, away, lo, hi, recipe) for _ in range(300)])
+    assert np.all(np.abs(v) <= 0.3) and (v[:, 0] < 0).mean() > 0.3
+    with pytest.raises(ValueError, match="kind"):
+        PushRecipe("toward")
+    with pytest.raises(ValueError, match="aimed_share"):
+        PushRecipe("aimed", aimed_share=1.5)
+
+
+def test_the_aimed_recipe_moves_objects_more_often_than_the_appendix(tmp_path):
+    moved = {}
+    for kind in ("random", "aimed"):
+        cfg = small_push_config(trajectories=6, steps=12, shard_size=6, pushes=PushRecipe(kind))
+        generate_push_data(tmp_path / kind, cfg, progress=False)
+        manifest, shards = read_dataset(tmp_path / kind, "push_trajectories")
+        xy = shards[0]["object_poses"][..., :2]
+        moved[kind] = (np.linalg.norm(np.diff(xy, axis=1), axis=-1) > 1e-3).mean()
+        assert np.all(np.abs(shards[0]["actions"]) <= 0.3)
+        # The appendix's datasets keep the settings they were made with before recipes existed.
+        assert ("pushes" in manifest["settings"]) == (kind == "aimed")
+    assert moved["aimed"] > max(0.08, 4 * moved["random"])
+    with pytest.raises(DatasetError, match="other settings .*pushes"):
+        generate_push_data(tmp_path / "random", small_push_config(
+            trajectories=6, steps=12, shard_size=6, pushes=PushRecipe("aimed")), progress=False)
 
 
 def test_object_views_follow_the_recipe(tmp_path):

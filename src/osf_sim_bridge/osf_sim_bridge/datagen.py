@@ -48,7 +48,13 @@ from osf_common.shards import (
 from osf_interfaces.arrays import Intrinsics
 from osf_sim_bridge.camera import Light, SimCamera, look_at_pose
 from osf_sim_bridge.catalogue import OBJECT_NAMES, object_spec
-from osf_sim_bridge.scenes import SceneConfig, random_pushes, sample_scene
+from osf_sim_bridge.scenes import (
+    PushRecipe,
+    SceneConfig,
+    aimed_push,
+    random_pushes,
+    sample_scene,
+)
 from osf_sim_bridge.world import World, WorldConfig
 
 # Bumped whenever the same settings would render different pixels, so stale shards are refused.
@@ -56,7 +62,11 @@ RENDER_VERSION = 2
 
 
 def _settings(config) -> dict:
-    return {**dataclasses.asdict(config), "render_version": RENDER_VERSION}
+    settings = {**dataclasses.asdict(config), "render_version": RENDER_VERSION}
+    # Datasets made before push recipes existed were the appendix's: they stay valid.
+    if settings.get("pushes") == dataclasses.asdict(PushRecipe()):
+        del settings["pushes"]
+    return settings
 
 
 # --- push trajectories -------------------------------------------------------------------------
@@ -73,6 +83,7 @@ class PushDataConfig:
     shard_size: int = 20
     world: WorldConfig = field(default_factory=WorldConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    pushes: PushRecipe = field(default_factory=PushRecipe)   # the appendix's by default
     ycb_root: str | None = None
 
     def __post_init__(self):
@@ -102,16 +113,27 @@ def push_trajectory(world: World, config: PushDataConfig, seed: int) -> dict[str
         raise RuntimeError(f"no {config.objects_per_scene} of {list(config.object_names)} "
                            f"could be placed apart in 50 draws")
     world.reset(names, layout.poses, layout.pusher_xy)
-    actions = random_pushes(rng, config.steps, config.velocity_limit)
+    lo, hi = world.bboxes()
+    # The appendix's draws all at once (as datasets made before recipes were drawn).
+    actions = random_pushes(rng, config.steps, config.velocity_limit) \
+        if config.pushes.kind == "random" else None
     poses, pusher, applied = [world.object_poses()], [world.pusher_position()], []
-    for a in actions:
+    for k in range(config.steps):
+        a = actions[k] if actions is not None else \
+            _recipe_push(rng, config, pusher[-1], poses[-1], lo, hi)
         applied.append(world.step(a))
         poses.append(world.object_poses())
         pusher.append(world.pusher_position())
-    lo, hi = world.bboxes()
     return {"object_names": np.array(names), "bbox_min": lo, "bbox_max": hi,
             "object_poses": np.stack(poses), "pusher": np.stack(pusher),
             "actions": np.stack(applied), "seeds": np.array(seed)}
+
+
+def _recipe_push(rng, config: PushDataConfig, pusher_xy, poses, lo, hi) -> np.ndarray:
+    """One action of an aimed recipe, drawn from the state it starts in."""
+    if rng.random() < config.pushes.aimed_share:
+        return aimed_push(rng, pusher_xy, poses, lo, hi, config.pushes, config.velocity_limit)
+    return random_pushes(rng, 1, config.velocity_limit)[0]
 
 
 def generate_push_data(out: Path, config: PushDataConfig, overwrite: bool = False,

@@ -5,6 +5,10 @@ released just above the table and settle for 1000 physics steps in the world. Tw
 appendix leaves open are chosen here: placements whose footprints would overlap are redrawn
 (interpenetrating bodies explode on release), and the pusher starts at a random free spot within
 ``pusher_range`` of the centre, clear of every object.
+
+Pushes follow a ``PushRecipe``: the appendix's uniform random velocities, or (ours) a share of
+them aimed at a point on or just beside an object's footprint, since the appendix's random walk
+reaches an object in a few percent of its actions and the dynamics model's error lies at contact.
 """
 
 from __future__ import annotations
@@ -92,6 +96,44 @@ def sample_scene(rng: np.random.Generator, specs: list[ObjectSpec],
         if not any(_point_in_grown_rect(pusher, c, h, y, grow) for c, h, y in placed):
             return SceneLayout(poses, pusher)
     raise RuntimeError("could not find a free start for the pusher")
+
+
+PUSH_KINDS = ("random", "aimed")
+
+
+@dataclass(frozen=True)
+class PushRecipe:
+    kind: str = "random"        # "random": the appendix's; "aimed": ours, a share aimed
+    aimed_share: float = 0.5    # of the actions, aimed at an object
+    margin: float = 0.02        # aim points lie up to this far beside the object's box, metres
+    reach: float = 0.3          # objects farther out than this (|x| or |y|) are not aimed at
+
+    def __post_init__(self):
+        if self.kind not in PUSH_KINDS:
+            raise ValueError(f"push recipe kind must be one of {PUSH_KINDS}, not {self.kind!r}")
+        if not 0.0 <= self.aimed_share <= 1.0:
+            raise ValueError(f"aimed_share must lie in [0, 1], got {self.aimed_share}")
+
+
+def aimed_push(rng: np.random.Generator, pusher_xy: np.ndarray, poses: np.ndarray,
+               bbox_min: np.ndarray, bbox_max: np.ndarray, recipe: PushRecipe,
+               limit: float = 0.3) -> np.ndarray:
+    """(2,) a velocity toward a random point of a random object's box, grown by the recipe's
+    margin: centre pushes, off-centre pushes and grazes alike. Speeds uniform in [0.1, 1] of
+    ``limit``; a uniform random push when no object lies within reach."""
+    near = np.flatnonzero(np.all(np.abs(poses[:, :2]) < recipe.reach, axis=1))
+    if not len(near):
+        return random_pushes(rng, 1, limit)[0]
+    i = rng.choice(near)
+    half, centre = (bbox_max[i] - bbox_min[i]) / 2, (bbox_max[i] + bbox_min[i]) / 2
+    local = centre + rng.uniform(-1.0, 1.0, 3) * (half + recipe.margin)
+    target = poses[i, :3] + Rotation.from_quat(poses[i, 3:]).apply(local)
+    offset = target[:2] - pusher_xy[:2]
+    distance = np.hypot(*offset)
+    if distance < 1e-6:
+        angle = rng.uniform(0.0, 2 * np.pi)
+        offset, distance = np.array([np.cos(angle), np.sin(angle)]), 1.0
+    return offset / distance * rng.uniform(0.1, 1.0) * limit
 
 
 def random_pushes(rng: np.random.Generator, count: int, limit: float = 0.3) -> np.ndarray:
