@@ -1,10 +1,12 @@
 """Planning: the PropNet dynamics' held-out rollouts, MPPI's replanning time, closed-loop pushing.
 
 1. `rollout3_pos_err_mm`: mean object position error after 3-step rollouts on a test split
-   used for nothing else (as many trajectories as the validation split that picked the best
-   epoch, made by the preset's recipe with their own data seed), beside `no_motion_pos_err_mm`
-   (predicting no motion) on the same windows (target: at most a quarter of it);
-   `rollout3_breakdown` splits that error by object and by how far the object truly moved.
+   used for nothing else (300 trajectories of the appendix's random pushes in the preset's
+   scenes, with their own data seed), beside `no_motion_pos_err_mm` (predicting no motion) on
+   the same windows (target: at most a quarter of it); `rollout3_breakdown` splits that error by
+   object and by how far the object truly moved. `rollouts` gives the same figures on a second
+   test split whose pushes are half aimed at objects (contact as MPPI makes it), for every
+   preset whose model is in the cache: the other presets are the peers, in the same run.
 2. `replan_s_median`: one MPPI replan as the planner makes it (800 samples x horizon 30,
    3 objects, `iterations` updates), from the start scenes of the first trials, and
    `update_s_median` one update alone; the peer is the same replan with every sampled scene
@@ -44,10 +46,12 @@ from osf_planner.propnet.training import (
     TrainPreset,
     evaluate,
     final_errors,
+    push_data_config,
     train_dynamics,
 )
 from osf_planner.push_planner import CostConfig, PushPlanner
-from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
+from osf_sim_bridge.datagen import generate_push_data
+from osf_sim_bridge.scenes import PushRecipe
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -63,13 +67,40 @@ CODE = [*(REPO / "src" / "osf_planner" / "osf_planner").rglob("*.py"),
         REPO / "src" / "osf_common" / "osf_common" / "task.py", Path(__file__)]
 
 
-def test_split(preset: TrainPreset, cache: Path):
-    """Test trajectories for this benchmark only, by the preset's recipe (made once, cached)."""
-    n = max(1, round(preset.trajectories * preset.validation))
-    folder = cache / "push_data" / f"{preset.name}_test_{n}x{preset.steps}_seed{TEST_DATA_SEED}"
-    generate_push_data(folder, PushDataConfig(n, preset.steps, seed=TEST_DATA_SEED,
-                                              world=preset.world, scene=preset.scene))
+# The random-walk validation split's size, so every session's figure is on the same trajectories.
+TEST_TRAJECTORIES = 300
+TEST_PUSHES = {"random_walk": PushRecipe(), "aimed": PushRecipe("aimed")}
+
+
+def test_split(preset: TrainPreset, cache: Path, pushes: PushRecipe):
+    """Test trajectories for this benchmark only: the preset's scenes and world, ``pushes``'
+    actions (made once, cached)."""
+    config = replace(push_data_config(preset, TEST_DATA_SEED, TEST_TRAJECTORIES), pushes=pushes)
+    recipe = "" if pushes.kind == "random" else f"_{pushes.kind}"
+    folder = cache / "push_data" / (f"{preset.name}_test_{TEST_TRAJECTORIES}x{preset.steps}"
+                                    f"{recipe}_seed{TEST_DATA_SEED}")
+    generate_push_data(folder, config)
     return load_trajectories(folder)
+
+
+def rollout_figures(model: PropNetDynamics, windows) -> dict:
+    scores = evaluate(model, windows)
+    return {"rollout3_pos_err_mm": scores["rollout_pos_err_mm"],
+            "no_motion_pos_err_mm": scores["no_motion_pos_err_mm"],
+            "rollout3_over_no_motion": scores["rollout_pos_err_mm"]
+            / scores["no_motion_pos_err_mm"]}
+
+
+def rollouts_of_cached(cache: Path, splits: dict) -> dict:
+    """Every test split's figures for each preset's model that is in the cache."""
+    out = {}
+    for name in sorted(PRESETS):
+        try:
+            model = PropNetDynamics.load(model_path(cache, name))
+        except DynamicsFileError:
+            continue
+        out[name] = {split: rollout_figures(model, w) for split, w in splits.items()}
+    return out
 
 
 # How far an object truly moved over a window, mm: the bins of the breakdown.
@@ -167,11 +198,12 @@ def main() -> None:
     except DynamicsFileError:
         model, _ = train_dynamics(preset, cache)
 
-    # 1. Rollouts on the test split.
-    test_trajectories = test_split(preset, cache)
-    test = test_trajectories.windows(preset.rollout)
-    held_out = evaluate(model, test)
-    breakdown = rollout_breakdown(model, test, test_trajectories.names)
+    # 1. Rollouts on the test splits.
+    test_trajectories = {k: test_split(preset, cache, v) for k, v in TEST_PUSHES.items()}
+    splits = {k: t.windows(preset.rollout) for k, t in test_trajectories.items()}
+    test = splits["random_walk"]
+    breakdown = rollout_breakdown(model, test, test_trajectories["random_walk"].names)
+    rollouts = rollouts_of_cached(cache, splits)
 
     mppi, cost = MPPIConfig(), CostConfig()
     settings = {"preset": preset.name, "actions": args.actions, "mppi": asdict(mppi),
@@ -199,11 +231,9 @@ def main() -> None:
     peer_store = store.parent / f"{key}-appendix-mppi"
     peer_records = closed_loop(model, appendix, cost, args.trials, args.actions, peer_store)
     figures = {
-        "rollout3_pos_err_mm": held_out["rollout_pos_err_mm"],
-        "no_motion_pos_err_mm": held_out["no_motion_pos_err_mm"],
-        "rollout3_over_no_motion": held_out["rollout_pos_err_mm"]
-        / held_out["no_motion_pos_err_mm"],
+        **rollouts[preset.name]["random_walk"],
         "rollout3_breakdown": breakdown,
+        "rollouts": rollouts,
         "replan_s_median": statistics.median(ours),
         "update_s_median": statistics.median(one),
         "peer_dense_replan_s_median": statistics.median(peer),

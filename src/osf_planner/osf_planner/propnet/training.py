@@ -9,8 +9,9 @@ positions and orientations weigh alike. Each training window is turned by a rand
 table's axis (ours, ``turn_scenes``), optionally its boxes grown at random, as the estimator's
 occupancy boxes are larger than the catalogue's (ours, ``box_growth``; off: no gain measured),
 and windows in which the pusher reaches no object are left out (ours, ``reaching``: they carry
-no gradient). Resumable: a checkpoint after every epoch. Console script: ``train_dynamics
---preset quick|full``.
+no gradient). The full preset's pushes are half aimed at objects (ours, ``pushes``; the
+``random_walk`` preset keeps the appendix's uniform random pushes). Resumable: a checkpoint
+after every epoch. Console script: ``train_dynamics --preset quick|full|random_walk``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from osf_common.atomic import atomic_write
 from osf_planner.propnet.dataset import Windows, load_trajectories, normalisation, split
 from osf_planner.propnet.model import FILE_VERSION, DynamicsConfig, PropNetDynamics, model_path
 from osf_planner.propnet.rotations import rotation_between
-from osf_sim_bridge.scenes import SceneConfig
+from osf_sim_bridge.scenes import PushRecipe, SceneConfig
 from osf_sim_bridge.world import WorldConfig
 
 DECAYS = ("none", "cosine")
@@ -38,7 +39,7 @@ DECAYS = ("none", "cosine")
 @dataclass(frozen=True)
 class TrainPreset:
     name: str
-    trajectories: int           # generated push trajectories (appendix section 8 recipe)
+    trajectories: int           # generated push trajectories
     steps: int                  # actions per trajectory (appendix: 50)
     epochs: int
     rollout: int = 3            # appendix section 4
@@ -53,6 +54,7 @@ class TrainPreset:
     model: DynamicsConfig = field(default_factory=DynamicsConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)     # the appendix's by default
     world: WorldConfig = field(default_factory=WorldConfig)
+    pushes: PushRecipe = field(default_factory=PushRecipe)      # the appendix's by default
 
     def __post_init__(self):
         if self.decay not in DECAYS:
@@ -61,20 +63,27 @@ class TrainPreset:
 
 # quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
 # actions, too few in a small set, so its short trajectories start the pusher among the objects
-# (and settle for 1 s instead of 1000 steps); full follows the appendix, which leaves the
-# number of trajectories open: 3000, since fewer left the model data-bound, and trains 40
-# epochs with the rate annealed (cosine), since at a constant rate the model was still
-# improving at epoch 30 (validation 0.60 -> 0.54 mm, benchmarks/README.md).
+# (and settle for 1 s instead of 1000 steps). random_walk follows the appendix's recipe, which
+# leaves the number of trajectories open: 3000, since fewer left the model data-bound; it
+# trains 40 epochs with the rate annealed (cosine), since at a constant rate the model was still
+# improving at epoch 30 (validation 0.60 -> 0.54 mm, benchmarks/README.md). full (ours) aims
+# half of the actions at an object, which triples the object-windows that move (6 % -> 18 %),
+# since the rollout error lies at contact; 2000 trajectories keep its training time that of
+# random_walk's 3000.
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
                          world=WorldConfig(settle_steps=240)),
-    "full": TrainPreset("full", trajectories=3000, steps=50, epochs=40, decay="cosine"),
+    "random_walk": TrainPreset("random_walk", trajectories=3000, steps=50, epochs=40,
+                               decay="cosine"),
+    "full": TrainPreset("full", trajectories=2000, steps=50, epochs=40, decay="cosine",
+                        pushes=PushRecipe("aimed")),
 }
 
 
 def data_dir(cache: Path, preset: TrainPreset, seed: int) -> Path:
-    name = f"{preset.name}_{preset.trajectories}x{preset.steps}_seed{seed}"
+    recipe = "" if preset.pushes.kind == "random" else f"_{preset.pushes.kind}"
+    name = f"{preset.name}_{preset.trajectories}x{preset.steps}{recipe}_seed{seed}"
     return Path(cache) / "push_data" / name
 
 
@@ -235,15 +244,21 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
     return model, report
 
 
+def push_data_config(preset: TrainPreset, seed: int, trajectories: int | None = None):
+    """The preset's push data recipe (``trajectories`` for another count of the same)."""
+    from osf_sim_bridge.datagen import PushDataConfig
+
+    return PushDataConfig(trajectories or preset.trajectories, preset.steps, seed=seed,
+                          world=preset.world, scene=preset.scene, pushes=preset.pushes)
+
+
 def train_dynamics(preset: TrainPreset, cache: Path, seed: int = 0, progress: bool = True
                    ) -> tuple[PropNetDynamics, dict]:
     """Generate the push data if missing, then fit and save the model."""
-    from osf_sim_bridge.datagen import PushDataConfig, generate_push_data
+    from osf_sim_bridge.datagen import generate_push_data
 
     data = data_dir(cache, preset, seed)
-    generate_push_data(data, PushDataConfig(preset.trajectories, preset.steps, seed=seed,
-                                            world=preset.world, scene=preset.scene),
-                       progress=progress)
+    generate_push_data(data, push_data_config(preset, seed), progress=progress)
     return fit(preset, data, model_path(cache, preset.name), seed, progress)
 
 
