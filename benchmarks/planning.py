@@ -76,9 +76,8 @@ def test_split(preset: TrainPreset, cache: Path, pushes: PushRecipe):
     """Test trajectories for this benchmark only: the preset's scenes and world, ``pushes``'
     actions (made once, cached)."""
     config = replace(push_data_config(preset, TEST_DATA_SEED, TEST_TRAJECTORIES), pushes=pushes)
-    recipe = "" if pushes.kind == "random" else f"_{pushes.kind}"
     folder = cache / "push_data" / (f"{preset.name}_test_{TEST_TRAJECTORIES}x{preset.steps}"
-                                    f"{recipe}_seed{TEST_DATA_SEED}")
+                                    f"{pushes.tag}_seed{TEST_DATA_SEED}")
     generate_push_data(folder, config)
     return load_trajectories(folder)
 

@@ -114,6 +114,12 @@ class PushRecipe:
         if not 0.0 <= self.aimed_share <= 1.0:
             raise ValueError(f"aimed_share must lie in [0, 1], got {self.aimed_share}")
 
+    @property
+    def tag(self) -> str:
+        """What a dataset folder's name carries of the recipe: nothing for the appendix's, so
+        folders made before recipes existed keep their names."""
+        return "" if self.kind == "random" else f"_{self.kind}"
+
 
 def aimed_push(rng: np.random.Generator, pusher_xy: np.ndarray, poses: np.ndarray,
                bbox_min: np.ndarray, bbox_max: np.ndarray, recipe: PushRecipe,

@@ -82,8 +82,7 @@ PRESETS = {
 
 
 def data_dir(cache: Path, preset: TrainPreset, seed: int) -> Path:
-    recipe = "" if preset.pushes.kind == "random" else f"_{preset.pushes.kind}"
-    name = f"{preset.name}_{preset.trajectories}x{preset.steps}{recipe}_seed{seed}"
+    name = f"{preset.name}_{preset.trajectories}x{preset.steps}{preset.pushes.tag}_seed{seed}"
     return Path(cache) / "push_data" / name
 
 
