@@ -16,6 +16,10 @@
    standard error (target: final <= 0.03 m; the paper's full system 0.078 +- 0.0056 m). The
    peer `closed_loop_gt_appendix_mppi`, same model and trials: one update per replan, costs
    scaled by their range (the planner before ours).
+4. `short_push_gt`: the task's last stretch (osf_bringup.trials.short_push_task): from each
+   seed's rig scene, the object nearest the pusher 4 cm further on in 8 actions, ours and the
+   appendix-MPPI peer on the same trials; `final_over_initial_mean` is the share of the error
+   left.
 Every trial's record is saved under the cache, keyed by a digest of the planning code, the model
 file and the settings, so an interrupted run resumes and a changed planner never reuses them.
 Usage: source tools/env.sh && python benchmarks/planning.py [--preset full] [--trials 30]
@@ -35,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from osf_bringup.trials import run_trial, sample_task
+from osf_bringup.trials import SHORT_PUSH_ACTIONS, run_trial, sample_task, short_push_task
 from osf_common.cache import default_cache_dir
 from osf_common.task import EPISODE_ACTIONS
 from osf_planner.mppi import MPPIConfig
@@ -150,8 +154,9 @@ def replan_seconds(model: PropNetDynamics, scenes, config: MPPIConfig, repeats: 
 
 
 def closed_loop(model, mppi: MPPIConfig, cost: CostConfig, trials: int, actions: int,
-                store: Path) -> list[dict]:
-    """One record per seeded trial, each saved under ``store`` as it ends (resumable)."""
+                store: Path, task=sample_task) -> list[dict]:
+    """One record per seeded trial of ``task``, each saved under ``store`` as it ends
+    (resumable)."""
     store.mkdir(parents=True, exist_ok=True)
     records = []
     with World() as world:
@@ -160,7 +165,7 @@ def closed_loop(model, mppi: MPPIConfig, cost: CostConfig, trials: int, actions:
             if path.exists():
                 records.append(json.loads(path.read_text()))
                 continue
-            goal = sample_task(world, seed)
+            goal = task(world, seed)
             result = run_trial(world, PushPlanner(model, mppi, cost, seed=seed), goal, actions)
             record = {"seed": seed, "initial": result.initial_error, "final": result.final_error,
                       "errors": result.errors.mean(1).tolist(),
@@ -176,6 +181,7 @@ def closed_loop_figures(records: list[dict]) -> dict:
     final = np.array([r["final"] for r in records])
     initial = np.array([r["initial"] for r in records])
     return {"trials": len(records), "final_pos_err_m_mean": float(final.mean()),
+            "final_over_initial_mean": float((final / initial).mean()),
             "final_pos_err_m_se": standard_error(final),
             "initial_pos_err_m_mean": float(initial.mean()),
             "initial_pos_err_m_se": standard_error(initial),
@@ -229,6 +235,11 @@ def main() -> None:
     appendix = replace(mppi, iterations=1, cost_scale="range")
     peer_store = store.parent / f"{key}-appendix-mppi"
     peer_records = closed_loop(model, appendix, cost, args.trials, args.actions, peer_store)
+    short = {name: closed_loop_figures(closed_loop(
+        model, config, cost, args.trials, SHORT_PUSH_ACTIONS,
+        store.parent / f"{key}-short-push{suffix}", short_push_task))
+        for name, config, suffix in (("ours", mppi, ""),
+                                     ("appendix_mppi", appendix, "-appendix-mppi"))}
     figures = {
         **rollouts[preset.name]["random_walk"],
         "rollout3_breakdown": breakdown,
@@ -239,6 +250,8 @@ def main() -> None:
         "speed_ratio_vs_dense": statistics.median(peer) / statistics.median(ours),
         "closed_loop_gt": closed_loop_figures(records),
         "closed_loop_gt_appendix_mppi": closed_loop_figures(peer_records),
+        "short_push_gt": short["ours"],
+        "short_push_gt_appendix_mppi": short["appendix_mppi"],
     }
     write_results("planning", figures, notes={
         "targets": {"rollout3_pos_err_mm": "<= no_motion_pos_err_mm / 4",

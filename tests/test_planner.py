@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from osf_bringup.trials import run_trial, sample_task
+from osf_bringup.trials import SHORT_PUSH_ACTIONS, run_trial, sample_task, short_push_task
 from osf_planner.mppi import MPPI, MPPIConfig, correlated_noise, samples_for
 from osf_planner.propnet.dataset import Windows
 from osf_planner.propnet.graph import edges, node_features, pusher_box
@@ -25,7 +25,7 @@ from osf_planner.propnet.training import (
     learning_rate,
     reaching,
 )
-from osf_planner.push_planner import PlanningError, PushPlanner, goal_cost
+from osf_planner.push_planner import CostConfig, PlanningError, PushPlanner, PushTarget, goal_cost
 from osf_sim_bridge.world import World
 
 BOX = (torch.tensor([-0.05, -0.03, -0.04]), torch.tensor([0.05, 0.03, 0.04]))  # 10 x 6 x 8 cm
@@ -274,9 +274,60 @@ def test_goal_cost_prefers_reaching_the_goal():
     near = goal.expand(1, 3, 1, 7).clone()
     far = near.clone()
     far[..., 0] += 0.1
-    from osf_planner.push_planner import CostConfig
     costs = goal_cost(torch.cat([near, far]), goal, CostConfig())
     assert costs[0] == 0 and costs[1] == pytest.approx(0.2)
+
+
+def test_the_approach_term_rewards_getting_to_the_spot_and_never_taxes_the_push():
+    """One object 5 cm from its goal along +x, the push spot 4 cm behind it. Hovering at the
+    spot and pushing from contact (nearer the object than the spot, the object moving on)
+    cost the same approach; arriving later costs more."""
+    goal = torch.tensor([[0.05, 0.0, 0.04, 0, 0, 0, 1.0]])
+    target = PushTarget(0, torch.tensor([1.0, 0.0]), 0.04)
+    steps = 5
+    still = torch.tensor([0.0, 0.0, 0.04, 0, 0, 0, 1.0]).expand(1, steps, 1, 7).clone()
+    pushed = still.clone()
+    pushed[0, :, 0, 0] = torch.linspace(0.0, 0.05, steps)
+    hover = torch.tensor([-0.04, 0.0, 0.0]).expand(1, steps, 3).clone()
+    push = hover.clone()       # at the spot, then in contact: 1.5 cm nearer than the spot
+    push[0, 1:, 0] = pushed[0, 1:, 0, 0] - 0.025
+    late = hover.clone()
+    late[0, :2, 0] = -0.1                                 # 6 cm off for two steps, then there
+    config, none = CostConfig(approach_weight=0.3), CostConfig(approach_weight=0.0)
+
+    def approach(poses, path):
+        return float(goal_cost(poses, goal, config, path, target)
+                     - goal_cost(poses, goal, none, path, target))
+
+    assert approach(still, hover) == pytest.approx(0.0, abs=1e-7)
+    assert approach(pushed, push) == pytest.approx(0.0, abs=1e-7)
+    assert approach(still, late) == pytest.approx(0.3 * 0.06 * 2 / steps, rel=1e-5)
+    assert goal_cost(pushed, goal, config, push, target) < goal_cost(still, goal, config, hover,
+                                                                     target)
+
+
+# Rig seeds (the bridge's reset seeds) of the short-push tasks below.
+SHORT_PUSH_SEEDS = (0, 1, 2, 3, 4, 5)
+
+
+def test_short_pushes_move_the_nearest_object_just_so_far(shipped_dynamics):
+    """The last stretch of every task: the object nearest the pusher 4 cm further on in 8
+    actions, with the graph test's MPPI (400 samples x 15), judged on the simulator. Measured
+    on an AMD EPYC: mean final over initial error 0.24, the worst seed 0.45; with the approach
+    term on the pusher's distance itself, which taxed pushing from contact, 0.51 and 0.78
+    (plans hovered at the spot). A planner that commands zero keeps 1.0."""
+    model, _ = shipped_dynamics
+    ratios = []
+    with World() as world:
+        for seed in SHORT_PUSH_SEEDS:
+            goal = short_push_task(world, seed)
+            planner = PushPlanner(model, MPPIConfig(horizon=15, samples=400, scene_samples=400),
+                                  seed=0)
+            result = run_trial(world, planner, goal, SHORT_PUSH_ACTIONS, look_ahead=True)
+            ratios.append(result.final_error / result.initial_error)
+    print("short pushes, final over initial error:", dict(zip(SHORT_PUSH_SEEDS, ratios,
+                                                              strict=True)))
+    assert np.mean(ratios) < 0.4 and max(ratios) < 0.9, ratios
 
 
 def test_briefly_trained_dynamics_beat_not_moving_on_held_out_rollouts(trained_dynamics):
@@ -438,8 +489,8 @@ def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dy
     while the world executes and then updating from the scene with half the samples, as the
     node does) judged on the simulator, not on its own model: final over initial mean error
     below 0.6 on average over the seeds and below 0.5 in most of them (measured on an AMD
-    EPYC: 0.35, 0.66 and 0.34; with all the samples after the scene 0.20, 0.17 and 0.14,
-    without looking ahead 0.14, 0.40 and 0.15). A planner that commands zero keeps 1.0 in
+    EPYC: 0.15, 0.15 and 0.08; 0.35, 0.66 and 0.34 before the approach term stopped taxing
+    pushes from contact). A planner that commands zero keeps 1.0 in
     every seed. The shipped model, not this session's quick one: the bits of a trained model
     differ across CPUs, and the quick model's figures with them (0.19 / 0.24 / 0.91 on one
     machine, 0.69 / 0.38 / 1.13 on another)."""

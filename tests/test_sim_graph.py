@@ -21,6 +21,7 @@ from sensor_msgs.msg import CameraInfo
 
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import Launcher
+from osf_bringup.trials import nudged_goal
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.msg import Observation, SceneState
@@ -94,14 +95,9 @@ class Watcher:
 
 
 def goal_near_the_pusher(start: conv.SceneArrays) -> conv.SceneArrays:
-    """The start scene with the object nearest the pusher 4 cm further along the line from the
-    pusher through it: a few actions' work."""
-    goal = conv.SceneArrays(start.names, start.poses.copy(), start.bbox_min, start.bbox_max,
-                            np.ones(len(start.names)))
-    away = start.poses[:, :2] - start.pusher_position[None, :2]
-    k = int(np.argmin(np.linalg.norm(away, axis=1)))
-    goal.poses[k, :2] += 0.04 * away[k] / np.linalg.norm(away[k])
-    return goal
+    """A short push (``nudged_goal``): a few actions' work."""
+    return conv.SceneArrays(start.names, nudged_goal(start.poses, start.pusher_position),
+                            start.bbox_min, start.bbox_max, np.ones(len(start.names)))
 
 
 def running(launcher) -> bool:
@@ -193,7 +189,8 @@ def test_the_perception_graph_pushes_objects_towards_their_goal(ros_context, tmp
             report[seed] = run_episode(node, watcher, launcher, reset, action, seed,
                                        drop=i == 0, kill_after=3 if i == 1 else None,
                                        first=i == 0)
-        assert all(after < before for before, after in report.values()), report
+        # a short push: the planner before its approach term was mended kept 0.9-1.0 in seed 2
+        assert all(after < 0.75 * before for before, after in report.values()), report
         assert watcher.dropped == 1
         assert watcher.camera_info is not None
         assert (watcher.camera_info.width, watcher.camera_info.height) == (640, 480)

@@ -18,6 +18,31 @@ from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
+SHORT_PUSH = 0.04          # metres: how far a short push moves the object nearest the pusher
+SHORT_PUSH_ACTIONS = 8     # actions for one: the pusher covers 0.06 m an action at the limit
+
+
+def nudged_goal(poses: np.ndarray, pusher: np.ndarray, distance: float = SHORT_PUSH
+                ) -> np.ndarray:
+    """Goal poses (N, 7): the object nearest the pusher ``distance`` further along the line
+    from the pusher through it, the others where they are. The last stretch of every task,
+    where the pusher starts near and must push just so far."""
+    goal = np.array(poses, dtype=np.float64)
+    away = goal[:, :2] - np.asarray(pusher, dtype=np.float64)[None, :2]
+    k = int(np.argmin(np.linalg.norm(away, axis=1)))
+    goal[k, :2] += distance * away[k] / np.linalg.norm(away[k])
+    return goal
+
+
+def short_push_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
+    """Goal poses (N, 7) of a short push; leaves ``world`` reset to the scene the simulated
+    rig draws for ``seed`` (the bridge's reset with that seed)."""
+    specs = [object_spec(n, world.ycb_root) for n in names]
+    layout = sample_scene(np.random.default_rng(seed), specs,
+                          pusher_radius=world.config.pusher_radius)
+    world.reset(list(names), layout.poses, layout.pusher_xy)
+    return nudged_goal(world.object_poses(), world.pusher_position())
+
 
 def sample_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
     """Settled goal poses (N, 7); leaves ``world`` reset to an independent settled start."""

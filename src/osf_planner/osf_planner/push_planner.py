@@ -3,10 +3,14 @@
 The cost of a rolled-out sequence is the mean planar distance of the objects to their goal
 positions, averaged over the horizon (so plans that get there sooner win) plus the same at the
 horizon's end, and optionally the objects' rotation angle to their goal orientation, weighted.
-An approach term (ours) adds the pusher's distance to the spot behind the object farthest from
-its goal, on the side away from the goal: from a pusher that starts far off, almost no sampled
-plan touches an object within the horizon, every plan then costs the same and MPPI's weighted
-mean goes nowhere.
+An approach term (ours) adds how near the pusher has come, so far, to the spot behind the object
+farthest from its goal, on the side away from the goal, averaged over the horizon: from a pusher
+that starts far off, almost no sampled plan touches an object within the horizon, every plan
+then costs the same and MPPI's weighted mean goes nowhere. Nearest so far, not the distance at
+each step: the spot lies a gap behind the object's widest half, so a pusher pushing from
+contact is nearer the object than the spot, and a term on the distance itself taxed every push
+it had led to (plans hovered at the spot; a 4 cm push of the nearest object kept 0.52 of its
+error after 8 actions, 0.26 this way).
 
 Looking ahead (ours): after an action is chosen, the dynamics predict the scene it leads to, and
 ``look_ahead`` makes the next replan's first MPPI update from that prediction while the world
@@ -37,7 +41,8 @@ from osf_planner.propnet.rotations import rotation_between
 class CostConfig:
     final_weight: float = 1.0         # weight of the horizon's end beside the horizon's mean
     orientation_weight: float = 0.0   # metres of cost per radian of rotation error
-    approach_weight: float = 0.3      # metres of cost per metre from the pusher to the push spot
+    approach_weight: float = 0.3      # metres of cost per metre the pusher has yet come to the
+                                      # push spot (nearest so far, over the horizon)
     approach_gap: float = 0.01        # the push spot's clearance behind the object, metres
 
 
@@ -69,7 +74,7 @@ def goal_cost(poses: torch.Tensor, goal: torch.Tensor, config: CostConfig,
     if pusher is not None and target is not None and config.approach_weight > 0:
         spot = poses[..., target.index, :2] - target.direction * target.offset   # (S, H, 2)
         gap = torch.linalg.norm(pusher[..., :2] - spot, dim=-1)
-        cost = cost + config.approach_weight * gap.mean(-1)
+        cost = cost + config.approach_weight * gap.cummin(-1).values.mean(-1)
     return cost
 
 
