@@ -306,6 +306,19 @@ def test_the_approach_term_rewards_getting_to_the_spot_and_never_taxes_the_push(
                                                                      target)
 
 
+def final_over_initial(model, task, seeds, mppi: MPPIConfig, actions: int) -> list[float]:
+    """Per seed of ``task``, the planner's final over initial error on ground truth, looking
+    ahead as the node does."""
+    ratios = []
+    with World() as world:
+        for seed in seeds:
+            goal = task(world, seed)
+            result = run_trial(world, PushPlanner(model, mppi, seed=0), goal, actions,
+                               look_ahead=True)
+            ratios.append(result.final_error / result.initial_error)
+    return ratios
+
+
 # Rig seeds (the bridge's reset seeds) of the short-push tasks below.
 SHORT_PUSH_SEEDS = (0, 1, 2, 3, 4, 5)
 
@@ -316,15 +329,9 @@ def test_short_pushes_move_the_nearest_object_just_so_far(shipped_dynamics):
     on an AMD EPYC: mean final over initial error 0.24, the worst seed 0.45; with the approach
     term on the pusher's distance itself, which taxed pushing from contact, 0.51 and 0.78
     (plans hovered at the spot). A planner that commands zero keeps 1.0."""
-    model, _ = shipped_dynamics
-    ratios = []
-    with World() as world:
-        for seed in SHORT_PUSH_SEEDS:
-            goal = short_push_task(world, seed)
-            planner = PushPlanner(model, MPPIConfig(horizon=15, samples=400, scene_samples=400),
-                                  seed=0)
-            result = run_trial(world, planner, goal, SHORT_PUSH_ACTIONS, look_ahead=True)
-            ratios.append(result.final_error / result.initial_error)
+    ratios = final_over_initial(shipped_dynamics[0], short_push_task, SHORT_PUSH_SEEDS,
+                                MPPIConfig(horizon=15, samples=400, scene_samples=400),
+                                SHORT_PUSH_ACTIONS)
     print("short pushes, final over initial error:", dict(zip(SHORT_PUSH_SEEDS, ratios,
                                                               strict=True)))
     assert np.mean(ratios) < 0.4 and max(ratios) < 0.9, ratios
@@ -494,14 +501,7 @@ def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dy
     every seed. The shipped model, not this session's quick one: the bits of a trained model
     differ across CPUs, and the quick model's figures with them (0.19 / 0.24 / 0.91 on one
     machine, 0.69 / 0.38 / 1.13 on another)."""
-    model, _ = shipped_dynamics
-    ratios = []
-    with World() as world:
-        for seed in TRUTH_SEEDS:
-            goal = sample_task(world, seed)
-            planner = PushPlanner(model, MPPIConfig(horizon=20, samples=400, scene_samples=200),
-                                  seed=0)
-            result = run_trial(world, planner, goal, actions=30, look_ahead=True)
-            ratios.append(result.final_error / result.initial_error)
+    ratios = final_over_initial(shipped_dynamics[0], sample_task, TRUTH_SEEDS,
+                                MPPIConfig(horizon=20, samples=400, scene_samples=200), 30)
     print("final over initial error, per seed:", dict(zip(TRUTH_SEEDS, ratios, strict=True)))
     assert np.mean(ratios) < 0.6 and np.median(ratios) < 0.5, ratios
