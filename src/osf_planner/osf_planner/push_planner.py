@@ -9,8 +9,8 @@ that starts far off, almost no sampled plan touches an object within the horizon
 then costs the same and MPPI's weighted mean goes nowhere. Nearest so far, not the distance at
 each step: the spot lies a gap behind the object's widest half, so a pusher pushing from
 contact is nearer the object than the spot, and a term on the distance itself taxed every push
-it had led to (plans hovered at the spot; a 4 cm push of the nearest object kept 0.52 of its
-error after 8 actions, 0.26 this way).
+it had led to (plans hovered at the spot; a 4 cm push of the nearest object in 8 actions, 400
+samples x 15, 10 seeds x 2 planner seeds on ground truth, kept 0.52 of its error, 0.26 now).
 
 Looking ahead (ours): after an action is chosen, the dynamics predict the scene it leads to, and
 ``look_ahead`` makes the next replan's first MPPI update from that prediction while the world
@@ -41,8 +41,8 @@ from osf_planner.propnet.rotations import rotation_between
 class CostConfig:
     final_weight: float = 1.0         # weight of the horizon's end beside the horizon's mean
     orientation_weight: float = 0.0   # metres of cost per radian of rotation error
-    approach_weight: float = 0.3      # metres of cost per metre the pusher has yet come to the
-                                      # push spot (nearest so far, over the horizon)
+    approach_weight: float = 0.3      # metres of cost per metre between the push spot and the
+                                      # pusher's nearest approach to it so far
     approach_gap: float = 0.01        # the push spot's clearance behind the object, metres
 
 
