@@ -193,17 +193,26 @@ class KiloOSF(nn.Module):
                    light_dirs: torch.Tensor) -> torch.Tensor:
         """RGB (N, 3) scattered toward ``view_dirs`` under light from ``light_dirs`` (unit
         vectors in the object frame, pointing from the sample to the camera and the light)."""
+        return self.scattering_encoded(feature, owner, self.encode_directions(view_dirs,
+                                                                              light_dirs))
+
+    def encode_directions(self, view_dirs: torch.Tensor, light_dirs: torch.Tensor) -> torch.Tensor:
+        """(N, 2 * encoded direction) what the colour network sees of the directions. A renderer
+        encodes them once per ray and object, not once per sample: they are the same along it."""
+        f = self.config.direction_frequencies
+        return torch.cat([frequency_encoding(view_dirs, f), frequency_encoding(light_dirs, f)],
+                         -1)
+
+    def scattering_encoded(self, feature: torch.Tensor, owner: torch.Tensor,
+                           directions: torch.Tensor) -> torch.Tensor:
+        """``scattering`` from ``encode_directions``' encoding of the directions."""
         cfg = self.config
         rgb = torch.full((feature.shape[0], 3), 0.5, dtype=feature.dtype)
         have = torch.nonzero(owner >= 0).squeeze(1)
         if have.numel() == 0:
             return rgb
         blocks = Blocks(owner.index_select(0, have), self.networks, cfg.block)
-        enc = torch.cat([feature.index_select(0, have),
-                         frequency_encoding(view_dirs.index_select(0, have),
-                                            cfg.direction_frequencies),
-                         frequency_encoding(light_dirs.index_select(0, have),
-                                            cfg.direction_frequencies)], -1)
+        enc = torch.cat([feature.index_select(0, have), directions.index_select(0, have)], -1)
         c = F.relu(self.colour_hidden(blocks.pack(enc), blocks))
         return rgb.index_put((have,), torch.sigmoid(blocks.unpack(self.colour_out(c, blocks))))
 

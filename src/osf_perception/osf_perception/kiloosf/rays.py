@@ -68,9 +68,13 @@ def _march(occupied, origins, dirs, t_start, t_end, step, chunk=4096):
 def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     """Distance to the first occupied voxel along object-frame rays; inf where there is none.
 
-    Coarse to fine: march the cell grid (occupied cells grown by one) at half a cell per step,
-    then the voxel grid at half a voxel per step from just before the coarse hit. The answer is
-    within half a voxel of where the ray enters the occupied region.
+    Coarse to fine: march the cell grid (occupied cells grown by one) a cell per step, then the
+    voxel grid at half a voxel per step from a cell before the coarse hit. The answer is within
+    half a voxel of where the ray enters the occupied region. A ray crosses at least a cell of
+    the grown cells before it reaches an occupied one (or enters the box within a cell of it),
+    so a step of a cell cannot miss them (half a cell, before, took twice the coarse samples);
+    and every fine sample lies on one grid of half voxels from the box's entry, so the answer
+    is the one a fine march over the whole ray would give.
     """
     out = torch.full((origins.shape[0],), float("inf"))
     t_near, t_far, hit = ray_box(origins, dirs, model.grid_min, model.grid_max)
@@ -79,7 +83,7 @@ def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
         return out
     o, d = origins.index_select(0, idx), dirs.index_select(0, idx)
     t0, t1 = t_near.index_select(0, idx), t_far.index_select(0, idx)
-    t_c = _march(partial(model.occupied, coarse=True), o, d, t0, t1, model.cell_size / 2)
+    t_c = _march(partial(model.occupied, coarse=True), o, d, t0, t1, model.cell_size)
     found = torch.nonzero(torch.isfinite(t_c)).squeeze(1)
     t1_found = t1.index_select(0, found)
     start = torch.maximum(t_c.index_select(0, found) - model.cell_size,

@@ -2,9 +2,9 @@
 
 For every ray and every object: move the ray into the object's frame, intersect the object's
 box, find the first occupied voxel, and take a few samples in a short window around it (the only
-place the object's density lives along that ray). Objects are visited nearest-first per ray and a
-ray stops collecting once its transmittance is under 0.01. All samples of all objects are then
-merged by depth and alpha-composited. Optional shadow rays toward the light darken points that
+place the object's density lives along that ray). All samples of all objects are then merged by
+depth and alpha-composited, a ray's weights ending once its transmittance is under 0.01; only
+samples whose weight can show get colour. Optional shadow rays toward the light darken points that
 another object hides from it (each object's own shadowing is part of its scattering function).
 
 Batched: ``render_views`` renders B candidate scenes x V cameras in one call, as the pose and
@@ -115,17 +115,22 @@ def _to_object(vectors: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
 
 
 @dataclass
-class _Pass:
-    """One object's samples on the rays it is the r-th nearest along: what shading needs."""
-    object: int
-    rays: torch.Tensor        # (S,) the rays
-    t: torch.Tensor           # (S, K) sample distances
-    rot: torch.Tensor         # (S, 3, 3) the object's rotation in each ray's scene
-    visible: torch.Tensor     # flat indices into (S * K) of the samples that get colour
-    feature: torch.Tensor     # their features, owning networks and object-frame view
-    owner_net: torch.Tensor   # directions
-    view: torch.Tensor
-    t_hit: torch.Tensor       # (S,) where each ray enters the object (for shadow rays)
+class _Samples:
+    """What shading needs of the traced samples. A pair is a ray and an object its box
+    meets (P pairs, in object order); only samples whose compositing weight can show get colour
+    (M of them, in the same order)."""
+    pair_object: torch.Tensor  # (P,) the object, its rotation in the ray's scene (P, 3, 3)
+    pair_rot: torch.Tensor
+    pair_ray: torch.Tensor     # (P,) the ray, where it enters the object (for shadows) and
+    pair_t_hit: torch.Tensor   # its object-frame view direction (P, 3)
+    pair_view: torch.Tensor
+    pair: torch.Tensor         # (M,) each visible sample's pair, its distance along the ray
+    t: torch.Tensor
+    slot: torch.Tensor         # (M,) its flat index into the rays' (R * N * K) samples
+    feature: torch.Tensor      # (M, F) its feature and owning network
+    owner_net: torch.Tensor
+    pair_bounds: list[int]     # object i's pairs are [pair_bounds[i], pair_bounds[i + 1]),
+    bounds: list[int]          # its visible samples [bounds[i], bounds[i + 1])
 
 
 @dataclass
@@ -139,7 +144,7 @@ class RayTrace:
     origins: torch.Tensor      # (R, 3) table-frame rays and their scenes (R,)
     dirs: torch.Tensor
     scene: torch.Tensor
-    passes: list[_Pass]
+    samples: _Samples
     order: torch.Tensor        # composite_weights' outputs over all samples (R, N * K)
     weight: torch.Tensor
     acc: torch.Tensor
@@ -149,91 +154,115 @@ class RayTrace:
 
     def shade(self, light: RenderLight) -> torch.Tensor:
         """(R, 3) the rays' colours under ``light``."""
-        s, k = self.settings, self.settings.samples
-        colours = torch.zeros(*self.weight.shape, 3)
-        light_dir = torch.tensor(light.direction, dtype=torch.float32)
-        light_dir = light_dir / light_dir.norm()
-        for p in self.passes:
-            n_rays = p.rays.numel()
-            gain = torch.full((n_rays, k), float(light.intensity))
+        s, smp = self.settings, self.samples
+        gain = torch.full((smp.pair.numel(),), float(light.intensity))
+        if light.position is None:
+            light_dir = torch.tensor(light.direction, dtype=torch.float32)
+            # The same along a ray: encoded once per pair with its view direction.
+            l_pair = _to_object((light_dir / light_dir.norm()).expand(smp.pair_rot.shape[0], 3),
+                                smp.pair_rot)
+        else:
+            ray = smp.pair_ray.index_select(0, smp.pair)
+            world = self.origins.index_select(0, ray) + self.dirs.index_select(0, ray) \
+                * smp.t[:, None]
+            to_light = torch.tensor(light.position, dtype=torch.float32) - world
+            to_light = to_light / to_light.norm(dim=-1, keepdim=True)
+            l_obj = _to_object(to_light, smp.pair_rot.index_select(0, smp.pair))
+            if light.look_at is not None:
+                axis = torch.tensor(light.look_at, dtype=torch.float32) - torch.tensor(
+                    light.position, dtype=torch.float32)
+                axis = axis / axis.norm().clamp(min=1e-9)
+                gain = gain * (-(to_light @ axis)).clamp(min=0.0)
+        rgb = []
+        for i, model in enumerate(self.models):
+            (pa, pb), (a, b) = smp.pair_bounds[i:i + 2], smp.bounds[i:i + 2]
             if light.position is None:
-                l_obj = _to_object(light_dir.expand(n_rays, 3), p.rot)[:, None].expand(
-                    n_rays, k, 3)
+                directions = model.encode_directions(smp.pair_view[pa:pb], l_pair[pa:pb])
+                directions = directions.index_select(0, smp.pair[a:b] - pa)
             else:
-                world = (self.origins.index_select(0, p.rays)[:, None]
-                         + self.dirs.index_select(0, p.rays)[:, None] * p.t[..., None])
-                to_light = torch.tensor(light.position, dtype=torch.float32) - world
-                to_light = to_light / to_light.norm(dim=-1, keepdim=True)
-                l_obj = torch.einsum("rij,rki->rkj", p.rot, to_light)
-                if light.look_at is not None:
-                    axis = torch.tensor(light.look_at, dtype=torch.float32) - torch.tensor(
-                        light.position, dtype=torch.float32)
-                    axis = axis / axis.norm().clamp(min=1e-9)
-                    gain = gain * (-(to_light @ axis)).clamp(min=0.0)
-            rgb = torch.zeros(n_rays * k, 3)
-            rgb[p.visible] = self.models[p.object].scattering(
-                p.feature, p.owner_net, p.view, l_obj.reshape(-1, 3).index_select(0, p.visible))
-            rgb = (rgb.reshape(-1, k, 3) * gain[..., None]).clamp(0, 1)
-            if s.shadows and len(self.models) > 1:
-                hit = self.origins[p.rays] + self.dirs[p.rays] * p.t_hit[:, None]
-                rgb = rgb * _shadow(self.models, p.object, self.rot, self.trans,
-                                    self.scene[p.rays], hit, light, s)[:, None, None]
-            colours[p.rays, p.object * k:(p.object + 1) * k] = rgb
+                directions = model.encode_directions(
+                    smp.pair_view.index_select(0, smp.pair[a:b]), l_obj[a:b])
+            rgb.append(model.scattering_encoded(smp.feature[a:b], smp.owner_net[a:b],
+                                                directions))
+        rgb = torch.cat(rgb)
+        rgb = (rgb * gain[:, None]).clamp(0, 1)
+        n_models = len(self.models)
+        if s.shadows and n_models > 1:
+            lit = torch.ones(smp.pair_rot.shape[0])
+            for i in range(n_models):
+                of_i = torch.nonzero(smp.pair_object == i).squeeze(1)
+                ray = smp.pair_ray.index_select(0, of_i)
+                hit = self.origins.index_select(0, ray) + self.dirs.index_select(0, ray) \
+                    * smp.pair_t_hit.index_select(0, of_i)[:, None]
+                lit[of_i] = _shadow(self.models, i, self.rot, self.trans,
+                                    self.scene.index_select(0, ray), hit, light, s)
+            rgb = rgb * lit.index_select(0, smp.pair)[:, None]
+        colours = torch.zeros(self.weight.numel(), 3)
+        colours[smp.slot] = rgb
         bg = torch.tensor(s.background, dtype=torch.float32)
-        return blend(colours, self.order, self.weight, self.acc, bg)
+        return blend(colours.reshape(*self.weight.shape, 3), self.order, self.weight, self.acc,
+                     bg)
 
 
 def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.Tensor,
                scene: torch.Tensor, settings: RenderSettings | None = None) -> RayTrace:
     """Table-frame rays of scenes ``scene`` (R,) whose object poses are ``poses`` (B, N, 7),
-    traced up to their light (``RayTrace.shade``)."""
+    traced up to their light (``RayTrace.shade``).
+
+    Each object's samples on every ray go through its networks at once; those behind a nearer
+    opaque object get no weight in compositing (early termination). A call per object and depth
+    rank cost more: each call costs ~0.5 ms beyond its samples, and the farther ranks are few."""
     settings = settings or RenderSettings()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, len(models), 7)
     rot, trans = pose_rt(poses)                                   # (B, N, 3, 3), (B, N, 3)
     n_rays, n_obj, k = origins.shape[0], len(models), settings.samples
-    t_all = torch.full((n_rays, n_obj * k), float("inf"))
-    a_all = torch.zeros(n_rays, n_obj * k)
-    owner = torch.full((n_rays, n_obj * k), -1, dtype=torch.long)
-    local = []
+    pair_ray, pair_object, pair_rot, pair_t_hit, pair_view, t, alpha, geometry = (
+        [] for _ in range(8))
     for i, model in enumerate(models):
         r, tr = _pose_of(rot, trans, scene, i)
         o, d = _to_object(origins - tr, r), _to_object(dirs, r)
-        local.append((r, o, d, first_hit(model, o, d)))
-    hits = torch.stack([h[3] for h in local], 1)                  # (R, N)
-    rank = torch.argsort(torch.argsort(hits, dim=1), dim=1)       # nearest object = rank 0
-    transmittance = torch.ones(n_rays)
-    passes = []
-    for r_idx in range(n_obj):
-        for i, model in enumerate(models):
-            rot_i, o, d, t_hit = local[i]
-            sel = torch.nonzero((rank[:, i] == r_idx) & torch.isfinite(t_hit)
-                                & (transmittance >= settings.termination)).squeeze(1)
-            if sel.numel() == 0:
-                continue
-            d_sel = d.index_select(0, sel)
-            t = sample_window(t_hit.index_select(0, sel), model.voxel_size, settings)  # (S, K)
-            pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t[..., None]
-            view = (-d_sel)[:, None].expand_as(pts)
-            density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
-            step = (settings.window_before + settings.window_after) * model.voxel_size / k
-            alpha = 1 - torch.exp(-density.reshape(-1, k) * step)
-            # Colour only where a sample can still be seen through this object's own samples.
-            inner = alpha * torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]),
-                                                     1 - alpha[:, :-1]], 1), 1)
-            visible = torch.nonzero(inner.reshape(-1) > settings.colour_threshold).squeeze(1)
-            passes.append(_Pass(i, sel, t, rot_i.index_select(0, sel), visible,
-                                feature.index_select(0, visible),
-                                owner_net.index_select(0, visible),
-                                view.reshape(-1, 3).index_select(0, visible),
-                                t_hit.index_select(0, sel)))
-            cols = slice(i * k, (i + 1) * k)
-            t_all[sel, cols], a_all[sel, cols] = t, alpha
-            owner[sel, cols] = i
-            transmittance[sel] = transmittance.index_select(0, sel) * torch.prod(1 - alpha, dim=1)
-    order, weight, acc, per_object, depth = composite_weights(t_all, a_all, owner, n_obj,
-                                                              settings.termination)
+        t_hit = first_hit(model, o, d)
+        sel = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)
+        d_sel, t_sel = d.index_select(0, sel), t_hit.index_select(0, sel)
+        t_i = sample_window(t_sel, model.voxel_size, settings)                 # (S, K)
+        pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t_i[..., None]
+        density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
+        step = (settings.window_before + settings.window_after) * model.voxel_size / k
+        alpha.append(1 - torch.exp(-density.reshape(-1, k) * step))          # (S, K)
+        geometry.append((feature, owner_net))
+        pair_ray.append(sel)
+        pair_object.append(torch.full_like(sel, i))
+        pair_rot.append(r.index_select(0, sel))
+        pair_t_hit.append(t_sel)
+        pair_view.append(-d_sel)
+        t.append(t_i)
+    pair_ray, pair_object, t = torch.cat(pair_ray), torch.cat(pair_object), torch.cat(t)
+    alpha = torch.cat(alpha)                                                      # (P, K)
+    # Each sample's place among its ray's N * K: the object's K columns.
+    slot = ((pair_ray * n_obj + pair_object) * k)[:, None] + torch.arange(k)
+    t_all = torch.full((n_rays * n_obj * k,), float("inf")).index_put_((slot.reshape(-1),),
+                                                                       t.reshape(-1))
+    a_all = torch.zeros(n_rays * n_obj * k).index_put_((slot.reshape(-1),), alpha.reshape(-1))
+    owner = torch.arange(n_obj).repeat_interleave(k).expand(n_rays, -1)
+    order, weight, acc, per_object, depth = composite_weights(
+        t_all.reshape(n_rays, -1), a_all.reshape(n_rays, -1), owner, n_obj,
+        settings.termination)
+    # Colour only the samples whose weight can show.
+    placed = torch.zeros_like(weight).scatter_(1, order, weight).reshape(-1)
+    visible = torch.nonzero(placed.index_select(0, slot.reshape(-1))
+                            > settings.colour_threshold).squeeze(1)
+    pair = visible // k
+    # Samples are in object order: object i's visible ones follow those of the objects before.
+    ends = torch.cumsum(torch.tensor([f.shape[0] for f, _ in geometry]), 0)
+    bounds = [0, *torch.searchsorted(visible, ends).tolist()]
+    samples = _Samples(pair_object, torch.cat(pair_rot), pair_ray, torch.cat(pair_t_hit),
+                       torch.cat(pair_view), pair, t.reshape(-1).index_select(0, visible),
+                       slot.reshape(-1).index_select(0, visible),
+                       torch.cat([f for f, _ in geometry]).index_select(0, visible),
+                       torch.cat([n for _, n in geometry]).index_select(0, visible),
+                       [0, *(ends // k).tolist()], bounds)
     labels = torch.where(acc > 0.5, per_object.argmax(1) + 1, torch.zeros_like(acc).long())
-    return RayTrace(list(models), rot, trans, origins, dirs, scene, passes, order, weight, acc,
+    return RayTrace(list(models), rot, trans, origins, dirs, scene, samples, order, weight, acc,
                     labels.to(torch.uint8), depth, settings)
 
 
