@@ -294,6 +294,47 @@ def test_separable_search_follows_every_object_where_the_joint_one_keeps_its_sta
         PoseSearch(0.01, 16, 8, loss="mse", separable=True)
 
 
+def test_a_finer_step_settles_an_estimate_at_rest_where_trackings_jitters():
+    """Tracking the same scene again and again (objects at rest near a goal), each search from
+    the last: three objects 2 mm off their losses' minima end 0.27 mm off on average at a
+    third of tracking's sigma (five seeds of five searches), 0.94 mm at tracking's own, whose
+    samples land too far to find the last millimetre. Per-object step sizes need a separable
+    search, and as many positive factors as objects."""
+    class Box:
+        bbox = (np.array([-0.02, -0.02, -0.02]), np.array([0.02, 0.02, 0.02]))
+
+    target = np.array([[0.10, 0.05, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [-0.08, -0.12, 0.03, 0.0, 0.0, 0.0, 1.0],
+                       [0.02, 0.15, 0.03, 0.0, 0.0, 0.0, 1.0]])
+
+    def bowls(poses, obs, loss):
+        per_object = 100 * ((poses[..., :3] - target[None, :, :3]) ** 2).sum(-1)
+        return per_object if loss == BY_OBJECT else per_object.sum(-1)
+
+    obs, boxes = ObservedViews([], None, None), [Box(), Box(), Box()]
+    search = replace(TRACKING_MASKS, separable=True)
+
+    def settled(scale):
+        out = []
+        for seed in range(5):
+            poses = target.copy()
+            poses[:, :2] += 0.002 * np.array([[1.0, 0.0], [0.0, -1.0], [-0.7, 0.7]])
+            for step in range(5):
+                poses = estimate_poses(boxes, obs, search, poses, seed=10 * seed + step,
+                                       scorer=bowls, sigma_scale=np.full(3, scale)).poses
+            out.append(np.linalg.norm(poses[:, :3] - target[:, :3], axis=1))
+        return np.array(out)
+
+    fine, full = settled(0.3), settled(1.0)
+    assert fine.mean() < 0.0005 and fine.max() < 0.0008, fine
+    assert full.mean() > 2 * fine.mean(), (full, fine)
+    with pytest.raises(ValueError, match="separable"):
+        estimate_poses(boxes, obs, TRACKING_MASKS, target, scorer=bowls,
+                       sigma_scale=np.full(3, 0.3))
+    with pytest.raises(ValueError, match="3 positive"):
+        estimate_poses(boxes, obs, search, target, scorer=bowls, sigma_scale=[0.3, 0.0, 1.0])
+
+
 def test_yaw_sweep_leaves_a_wrong_yaw_a_narrow_search_cannot():
     """A loss with a local minimum 40 degrees off the true yaw: the narrow search stays there,
     the sweep about the estimate finds the true yaw and the search finishes from it."""

@@ -118,6 +118,39 @@ def test_objects_pushed_beyond_trackings_reach_are_followed_without_the_initial_
     assert tracker.state.reinitialised == tracker.state.found_narrowly   # no initial search
 
 
+def test_objects_at_rest_are_tracked_at_a_finer_step_than_a_pushed_one(models, rig,
+                                                                       monkeypatch):
+    """An object whose masks' centre stayed put since the last observation is searched at
+    ``still_sigma`` of tracking's sigma (its estimate settles instead of jittering by tracking's
+    steps, as at a goal); one that moved, at tracking's sigma. Moving the box 2 cm also shifts
+    the can's masks (the box hides more of it in a view), so the can, though it did not move,
+    gets tracking's sigma too: the masks' centre errs on the side of searching wide."""
+    _, observe = rig
+    scales = []
+
+    def estimate(*args, **kwargs):
+        scales.append(kwargs.get("sigma_scale"))
+        return tracker_module_estimate(*args, **kwargs)
+    tracker_module_estimate = tracker_module.estimate_poses
+    monkeypatch.setattr(tracker_module, "estimate_poses", estimate)
+    tracker = Tracker(models, SETTINGS)
+    views, truth = observe(35)
+    tracker.update(views)
+    poses = truth.copy()
+    poses[0, :2] += (0.02, 0.0)
+    moved_views, _ = observe(35, poses)
+    tracker.update(moved_views)
+    tracker.update(moved_views)         # nothing moved since
+    still = SETTINGS.still_sigma
+    assert still < 1 and SETTINGS.still_below > 0
+    np.testing.assert_allclose(scales[-2], [1.0, still, 1.0])
+    np.testing.assert_allclose(scales[-1], [still, still, still])
+    tracker = Tracker(models, replace(SETTINGS, still_below=None))
+    tracker.update(views)
+    tracker.update(views)
+    assert scales[-1] is None
+
+
 def yaw_errors_deg(estimate, truth):
     """Per object, the yaw between two poses modulo a half turn (a silhouette cannot tell)."""
     turn = (Rotation.from_quat(estimate[:, 3:]) * Rotation.from_quat(truth[:, 3:]).inv())

@@ -397,12 +397,16 @@ def _sweep_yaw(scorer: Scorer, poses: np.ndarray, obs: ObservedViews, steps: int
 
 def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.ndarray | None,
                    seed: int = 0, settings: RenderSettings | None = None,
-                   scorer: Scorer | None = None, objects=None) -> PoseEstimate:
+                   scorer: Scorer | None = None, objects=None,
+                   sigma_scale: np.ndarray | None = None) -> PoseEstimate:
     """Run CMA-ES from ``initial`` (N, 7), or, when None, from upright poses at the triangulated
     mask centroids (the table's centre without masks). ``scorer`` renders and scores candidates
     (default: the KiloOSF ``models``; ``models`` then only need a ``bbox`` for the bounds).
-    ``objects``: the indices of the objects searched, the others held (None: all)."""
+    ``objects``: the indices of the objects searched, the others held (None: all).
+    ``sigma_scale`` (N,): each object's step size as a multiple of the search's (a separable
+    search only: one run per object)."""
     n = len(models)
+    scale = _sigma_scales(sigma_scale, search, n)
     t0 = time.perf_counter()
     scorer = _resting(scorer or kiloosf_scorer(models, settings), search.rest_prior)
     if search.image_size is not None:
@@ -422,7 +426,7 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
         nonlocal renders
         if search.separable and search.iterations:
             x, best_loss, r = _search_separable(scorer, obs, search, x, params, box,
-                                                first_seed, history)
+                                                first_seed, history, scale[moved])
             renders += r
             return x, best_loss
         for b, block in enumerate(blocks if search.iterations else []):
@@ -444,6 +448,17 @@ def estimate_poses(models, obs: ObservedViews, search: PoseSearch, initial: np.n
             x, best_loss = search_blocks(x, best_loss, seed + len(blocks))
     return PoseEstimate(params_to_poses(x[None], n)[0], best_loss,
                         time.perf_counter() - t0, renders, history)
+
+
+def _sigma_scales(sigma_scale, search: PoseSearch, n: int) -> np.ndarray:
+    if sigma_scale is None:
+        return np.ones(n)
+    scale = np.asarray(sigma_scale, dtype=np.float64)
+    if not search.separable:
+        raise ValueError("per-object step sizes need a separable search (one run per object)")
+    if scale.shape != (n,) or not np.all(np.isfinite(scale) & (scale > 0)):
+        raise ValueError(f"sigma_scale needs {n} positive finite factors, got {scale}")
+    return scale
 
 
 def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.ndarray,
@@ -479,9 +494,11 @@ def _search_block(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.
 
 def _search_separable(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x: np.ndarray,
                       blocks: list[np.ndarray], box: np.ndarray, seed: int,
-                      history: list[float]) -> tuple[np.ndarray, float, int]:
-    """One CMA-ES run per object's ``blocks`` of ``x``, all drawn into the same candidate
-    scenes, each told its object's loss there; the best full vector and its loss. Each
+                      history: list[float], sigma_scale: np.ndarray
+                      ) -> tuple[np.ndarray, float, int]:
+    """One CMA-ES run per object's ``blocks`` of ``x`` (step size ``search.sigma`` times its
+    ``sigma_scale``), all drawn into the same candidate scenes, each told its object's loss
+    there; the best full vector and its loss. Each
     object keeps its best sample, or its run's mean, or its start, whichever scored lowest;
     the scene they make is scored once more, and an object worse there than at its start
     (another's new pose hides it) goes back to its start."""
@@ -493,8 +510,9 @@ def _search_separable(scorer: Scorer, obs: ObservedViews, search: PoseSearch, x:
 
     start_loss = losses_of(x[None])[0]
     best, best_loss = x.copy(), start_loss[objects].copy()
-    runs = [CMA(mean=x[block].copy(), sigma=search.sigma, bounds=box[block], seed=seed + k,
-                population_size=search.population) for k, block in enumerate(blocks)]
+    runs = [CMA(mean=x[block].copy(), sigma=search.sigma * float(sigma_scale[k]),
+                bounds=box[block], seed=seed + k, population_size=search.population)
+            for k, block in enumerate(blocks)]
     xs = np.repeat(x[None], search.population, axis=0)
     for _ in range(search.iterations):
         for run, block in zip(runs, blocks, strict=True):

@@ -80,6 +80,9 @@ class TrackerSettings:
     lost_after: float | None = 0.3   # (1 - IoU) per object; None: never search again
     start_turns: tuple[float, ...] = (-15.0, 15.0)  # degrees: tracking's start also tries
                                     # each object turned by these about the vertical (ours)
+    still_below: float | None = 0.002   # m: an object whose masks' centre moved less since the
+    still_sigma: float = 0.3            # last observation is tracked at this fraction of
+                                        # tracking's sigma (ours; None: every object at it)
 
 
 @dataclass
@@ -232,7 +235,8 @@ class Tracker:
             result = self._search_anew(obs)
         else:
             start = self._tracking_start(obs, centres) if masks else st.poses
-            result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates)
+            result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates,
+                                    sigma_scale=self._sigma_scale(centres, search))
             if masks and s.lost_after is not None:
                 losses = object_losses(self.models, result.poses[None], obs)[0]
                 strays = np.flatnonzero(losses > self._stray_bars())
@@ -245,6 +249,18 @@ class Tracker:
         st.poses, st.last, st.warm, st.centres = result.poses, result, False, centres
         st.updates += 1
         return result
+
+    def _sigma_scale(self, centres: np.ndarray, search) -> np.ndarray | None:
+        """Per object, tracking's step size as a multiple of its sigma: ``still_sigma`` for an
+        object whose masks' centre stayed within ``still_below`` (at rest, most of a push
+        episode, and all of its end, its estimate then settles instead of jittering by the
+        search's steps); 1 for the others and where either centre is unknown."""
+        s, last = self.settings, self.state.centres
+        if s.still_below is None or last is None or not search.separable:
+            return None
+        moved = np.linalg.norm(centres - last, axis=1)
+        still = np.isfinite(moved) & (moved < s.still_below)
+        return np.where(still, s.still_sigma, 1.0)
 
     def _tracking_start(self, obs: ObservedViews, centres: np.ndarray) -> np.ndarray:
         """Per object, whichever matches its masks best of the last pose, that pose moved as
