@@ -219,7 +219,7 @@ def test_estimator_light_model_sets_its_search_and_wrong_searches_are_refused(ro
     """One parameter picks the appendix's real spotlight search (50 x 15, sigma 7.5), read
     before the models (the empty model folder then stops the node); a wrong light model, or
     tracking by appearance left separable (per-object losses need masks), stops it with the
-    parameters named."""
+    parameters named; so does a step for objects at rest outside (0, 1] of tracking's."""
     _, domain_id = ros_context
     base = [executable("osf_perception", "estimator"), "--ros-args",
             "-p", f"model_dir:={tmp_path}", "-p", "objects:=['003_cracker_box']"]
@@ -238,6 +238,11 @@ def test_estimator_light_model_sets_its_search_and_wrong_searches_are_refused(ro
     assert proc.proc.returncode == 2
     assert "tracking.*: a separable search is one run per object at once, on the iou loss" \
         in out, out
+    with NodeProcess([*base, "-p", "still_sigma:=1.5"], domain_id) as proc:
+        proc.proc.wait(60)
+        out = proc.output()
+    assert proc.proc.returncode == 2
+    assert "still_sigma in (0, 1], got 0.002 and 1.5" in out, out
 
 
 def test_background_masks_without_names_through_the_graph(ros_context, estimator_command):

@@ -16,6 +16,8 @@
     seed: 0
     lost_after: 0.3           # (1 - IoU) per object: half of it = a stray object, searched again
     start_turns: [-15.0, 15.0] # degrees: tracking's start also tries each object so turned
+    still_below: 0.002        # m: an object whose masks' centre moved less is tracked at
+    still_sigma: 0.3          # this fraction of tracking.sigma (ours); still_below 0 = off
     state_file: estimator/last_scene.json   # in the cache: a restarted estimator's warm start
     warm_start_age: 30.0      # s; an older kept estimate is not used
     torch_threads: 1          # 0 = one per core. 1: the planner looks ahead on the other core

@@ -65,6 +65,8 @@ class EstimatorSettings:
     seed: int = 0
     lost_after: float = 0.3
     start_turns: tuple[float, ...] = (-15.0, 15.0)
+    still_below: float = 0.002
+    still_sigma: float = 0.3
     state_file: str = ""
     warm_start_age: float = 30.0
     torch_threads: int = 0      # 0: torch's default (one per core)
@@ -88,6 +90,10 @@ PARAMETERS = {
                    "the vertical, besides its last pose and that pose moved with its masks' "
                    "centre (ours: a push turns a box further than tracking follows); [0.0] = "
                    "none",
+    "still_below": "m: an object whose masks' centre moved less since the last observation is "
+                   "tracked at still_sigma of tracking.sigma (ours: its estimate settles at "
+                   "rest); 0 = every object at tracking.sigma",
+    "still_sigma": "the fraction of tracking.sigma for objects at rest (still_below)",
     "state_file": "where the latest estimate is kept for a restarted estimator's warm start "
                   "(relative: in the cache); empty = nowhere",
     "warm_start_age": "a kept estimate older than this many seconds is not used, s",
@@ -119,6 +125,18 @@ LIGHT_PARAMETERS = {
     "population": "light search: population (default by light.model: sim 50, real 15)",
     "iterations": "light search: iterations (default by light.model: sim 3, real 50)",
 }
+
+
+def _checked(s: EstimatorSettings) -> EstimatorSettings:
+    if s.torch_threads < 0:
+        raise ValueError(f"torch_threads must be 0 (default) or more, got {s.torch_threads}")
+    if not s.overlay_period >= 0:
+        raise ValueError(f"overlay_period must be 0 (off) or more seconds, got "
+                         f"{s.overlay_period}")
+    if not (s.still_below >= 0 and 0 < s.still_sigma <= 1):
+        raise ValueError(f"still_below must be 0 (off) or more metres and still_sigma in "
+                         f"(0, 1], got {s.still_below} and {s.still_sigma}")
+    return s
 
 
 class Estimator(Node):
@@ -160,14 +178,9 @@ class Estimator(Node):
                                f"from {model_dir}")
 
     def _read_parameters(self) -> tuple[EstimatorSettings, TrackerSettings]:
-        s = declare_settings(self, EstimatorSettings(), PARAMETERS)
-        if s.torch_threads < 0:
-            raise ValueError(f"torch_threads must be 0 (default) or more, got {s.torch_threads}")
+        s = _checked(declare_settings(self, EstimatorSettings(), PARAMETERS))
         if s.torch_threads:
             torch.set_num_threads(s.torch_threads)
-        if not s.overlay_period >= 0:
-            raise ValueError(f"overlay_period must be 0 (off) or more seconds, got "
-                             f"{s.overlay_period}")
 
         def search(prefix, defaults: PoseSearch) -> PoseSearch:
             try:
@@ -194,7 +207,8 @@ class Estimator(Node):
             refine=search("refine", REFINE_MASKS) if refine else None,
             tracking=search("tracking", TRACKING_ON_TABLE), prior=search("prior", REAL_FROM_PRIOR),
             light=light, seed=s.seed,
-            lost_after=s.lost_after or None, start_turns=s.start_turns)
+            lost_after=s.lost_after or None, start_turns=s.start_turns,
+            still_below=s.still_below or None, still_sigma=s.still_sigma)
 
     # --- callbacks -------------------------------------------------------------------------
     def _views(self, msg: Observation):
