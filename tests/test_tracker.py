@@ -161,8 +161,10 @@ def yaw_errors_deg(estimate, truth):
 def test_objects_a_push_turned_are_followed_from_a_turned_start(models, rig):
     """A push turns a box as well as moving it; tracking's sigma turns it by about two degrees.
     Each object in turn moved 1.5 cm and turned 18 degrees: from a start also tried turned by
-    +-15 degrees each is followed to within 1 cm without the narrow search, which every one of
-    them needs when the start is never turned."""
+    +-15 degrees each is followed to within 1 cm without the narrow search, the box's yaw to
+    within 3 degrees. From a start never turned, tracking leaves the box 12 degrees off (the
+    test asked, before, that every object then needed the narrow search: which of them trips
+    it depends on the seed, 1 of 3 with seed 1 even before objects at rest got finer steps)."""
     _, observe = rig
     turn = Rotation.from_euler("z", 18, degrees=True)
 
@@ -189,8 +191,8 @@ def test_objects_a_push_turned_are_followed_from_a_turned_start(models, rig):
     # models at 128 px, to some degrees (the narrow search leaves 3-12 degrees here).
     assert not any(turned_searched) and turned[0] < 3 and turned.max() < 12, (turned,
                                                                               turned_searched)
-    _, never_turned_searched = follow(replace(SETTINGS, start_turns=(0.0,)))
-    assert all(never_turned_searched), never_turned_searched
+    never_turned, _ = follow(replace(SETTINGS, start_turns=(0.0,)))
+    assert never_turned[0] > 8, never_turned
 
 
 def test_what_the_pusher_hides_of_an_object_counts_against_it_only_unlabelled(models, rig):
