@@ -119,8 +119,7 @@ class _Samples:
     """What shading needs of the traced samples. A pair is a ray and an object its box
     meets (P pairs, in object order); only samples whose compositing weight can show get colour
     (M of them, in the same order)."""
-    pair_object: torch.Tensor  # (P,) the object, its rotation in the ray's scene (P, 3, 3)
-    pair_rot: torch.Tensor
+    pair_rot: torch.Tensor     # (P, 3, 3) the object's rotation in the ray's scene
     pair_ray: torch.Tensor     # (P,) the ray, where it enters the object (for shadows) and
     pair_t_hit: torch.Tensor   # its object-frame view direction (P, 3)
     pair_view: torch.Tensor
@@ -190,11 +189,11 @@ class RayTrace:
         if s.shadows and n_models > 1:
             lit = torch.ones(smp.pair_rot.shape[0])
             for i in range(n_models):
-                of_i = torch.nonzero(smp.pair_object == i).squeeze(1)
-                ray = smp.pair_ray.index_select(0, of_i)
+                pa, pb = smp.pair_bounds[i:i + 2]
+                ray = smp.pair_ray[pa:pb]
                 hit = self.origins.index_select(0, ray) + self.dirs.index_select(0, ray) \
-                    * smp.pair_t_hit.index_select(0, of_i)[:, None]
-                lit[of_i] = _shadow(self.models, i, self.rot, self.trans,
+                    * smp.pair_t_hit[pa:pb, None]
+                lit[pa:pb] = _shadow(self.models, i, self.rot, self.trans,
                                     self.scene.index_select(0, ray), hit, light, s)
             rgb = rgb * lit.index_select(0, smp.pair)[:, None]
         colours = torch.zeros(self.weight.numel(), 3)
@@ -239,25 +238,23 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
     pair_ray, pair_object, t = torch.cat(pair_ray), torch.cat(pair_object), torch.cat(t)
     alpha = torch.cat(alpha)                                                      # (P, K)
     # Each sample's place among its ray's N * K: the object's K columns.
-    slot = ((pair_ray * n_obj + pair_object) * k)[:, None] + torch.arange(k)
-    t_all = torch.full((n_rays * n_obj * k,), float("inf")).index_put_((slot.reshape(-1),),
-                                                                       t.reshape(-1))
-    a_all = torch.zeros(n_rays * n_obj * k).index_put_((slot.reshape(-1),), alpha.reshape(-1))
+    slot = (((pair_ray * n_obj + pair_object) * k)[:, None] + torch.arange(k)).reshape(-1)
+    t_all = torch.full((n_rays * n_obj * k,), float("inf")).index_put_((slot,), t.reshape(-1))
+    a_all = torch.zeros(n_rays * n_obj * k).index_put_((slot,), alpha.reshape(-1))
     owner = torch.arange(n_obj).repeat_interleave(k).expand(n_rays, -1)
     order, weight, acc, per_object, depth = composite_weights(
         t_all.reshape(n_rays, -1), a_all.reshape(n_rays, -1), owner, n_obj,
         settings.termination)
     # Colour only the samples whose weight can show.
     placed = torch.zeros_like(weight).scatter_(1, order, weight).reshape(-1)
-    visible = torch.nonzero(placed.index_select(0, slot.reshape(-1))
-                            > settings.colour_threshold).squeeze(1)
+    visible = torch.nonzero(placed.index_select(0, slot) > settings.colour_threshold).squeeze(1)
     pair = visible // k
     # Samples are in object order: object i's visible ones follow those of the objects before.
     ends = torch.cumsum(torch.tensor([f.shape[0] for f, _ in geometry]), 0)
     bounds = [0, *torch.searchsorted(visible, ends).tolist()]
-    samples = _Samples(pair_object, torch.cat(pair_rot), pair_ray, torch.cat(pair_t_hit),
+    samples = _Samples(torch.cat(pair_rot), pair_ray, torch.cat(pair_t_hit),
                        torch.cat(pair_view), pair, t.reshape(-1).index_select(0, visible),
-                       slot.reshape(-1).index_select(0, visible),
+                       slot.index_select(0, visible),
                        torch.cat([f for f, _ in geometry]).index_select(0, visible),
                        torch.cat([n for _, n in geometry]).index_select(0, visible),
                        [0, *(ends // k).tolist()], bounds)
