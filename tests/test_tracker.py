@@ -126,12 +126,11 @@ def test_objects_at_rest_are_tracked_at_a_finer_step_than_a_pushed_one(models, r
     the can's masks (the box hides more of it in a view), so the can, though it did not move,
     gets tracking's sigma too: the masks' centre errs on the side of searching wide."""
     _, observe = rig
-    scales = []
+    scales, searched = [], tracker_module.estimate_poses
 
     def estimate(*args, **kwargs):
         scales.append(kwargs.get("sigma_scale"))
-        return tracker_module_estimate(*args, **kwargs)
-    tracker_module_estimate = tracker_module.estimate_poses
+        return searched(*args, **kwargs)
     monkeypatch.setattr(tracker_module, "estimate_poses", estimate)
     tracker = Tracker(models, SETTINGS)
     views, truth = observe(35)
