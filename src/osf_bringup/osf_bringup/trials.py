@@ -15,6 +15,7 @@ import numpy as np
 from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
 from osf_planner.push_planner import PushPlanner, position_errors
 from osf_sim_bridge.catalogue import object_spec
+from osf_sim_bridge.rig import draw_scene
 from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
@@ -37,10 +38,7 @@ def nudged_goal(poses: np.ndarray, pusher: np.ndarray, distance: float = SHORT_P
 def short_push_task(world: World, seed: int, names=TASK_OBJECTS) -> np.ndarray:
     """Goal poses (N, 7) of a short push; leaves ``world`` reset to the scene the simulated
     rig draws for ``seed`` (the bridge's reset with that seed)."""
-    specs = [object_spec(n, world.ycb_root) for n in names]
-    layout = sample_scene(np.random.default_rng(seed), specs,
-                          pusher_radius=world.config.pusher_radius)
-    world.reset(list(names), layout.poses, layout.pusher_xy)
+    draw_scene(world, seed, list(names))
     return nudged_goal(world.object_poses(), world.pusher_position())
 
 

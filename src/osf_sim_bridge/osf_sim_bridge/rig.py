@@ -29,6 +29,16 @@ class RigState:
     pusher: np.ndarray      # (3,)
 
 
+def draw_scene(world: World, seed: int, names: list[str], scene_config: SceneConfig | None = None,
+               keep_clear=None) -> None:
+    """Reset ``world`` to the scene of ``names`` drawn with ``seed`` and settle it: the draw of
+    ``SimRig.reset``, for trials that start where the simulated rig's episode of a seed does."""
+    specs = [object_spec(n, world.ycb_root) for n in names]
+    layout = sample_scene(np.random.default_rng(seed), specs, scene_config or SceneConfig(),
+                          world.config.pusher_radius, keep_clear=keep_clear)
+    world.reset(list(names), layout.poses, layout.pusher_xy)
+
+
 class SimRig:
     """With an ``arm``, objects are placed clear of the arm's pusher tip and of ``keep_clear``
     (the driver's ready spot, where the pusher comes down)."""
@@ -55,7 +65,8 @@ class SimRig:
         or placed at ``poses`` (N, 7) with the pusher at ``pusher_xy``, then settled."""
         if not names:
             raise ValueError("an episode needs at least one object")
-        specs = [object_spec(n, self.ycb_root) for n in names]  # unknown names fail here
+        for name in names:                      # unknown names fail here, the world untouched
+            object_spec(name, self.ycb_root)
         if poses is not None:
             poses = np.asarray(poses, dtype=np.float64)
             pusher_xy = np.asarray(pusher_xy, dtype=np.float64).reshape(-1)[:2]
@@ -70,9 +81,7 @@ class SimRig:
         if self._arm_kinematics is not None:
             q = self.world.arm_controller.desired(self.world.time)[0]
             clear = [self._arm_kinematics.tip(q)[:2], *self.keep_clear]
-        layout = sample_scene(np.random.default_rng(seed), specs, self.scene_config,
-                              self.world.config.pusher_radius, keep_clear=clear)
-        self.world.reset(list(names), layout.poses, layout.pusher_xy)
+        draw_scene(self.world, seed, names, self.scene_config, clear)
         return self.state()
 
     def act(self, velocity) -> np.ndarray:
