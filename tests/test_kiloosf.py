@@ -230,6 +230,54 @@ def test_renders_cull_to_the_boxes_projections_without_losing_a_pixel(shipped_mo
     assert (drawn[1] == 3).sum() > 20
 
 
+def test_a_render_samples_each_model_as_its_training_fitted_it(shipped_models):
+    """The sample window is the model's own (saved in its file): rays rendered through the
+    scene renderer composite as the training's window render of the same rays does, for a
+    model whose window is not the default one; its file keeps the window, files without one
+    load with the window they were fitted with, and a scene of models sampled differently is
+    refused with their names."""
+    import copy
+
+    from osf_perception.kiloosf.model import KiloOSFConfig
+    from osf_perception.kiloosf.rays import camera_rays, first_hit
+    from osf_perception.kiloosf.renderer import render_rays
+    from osf_perception.kiloosf.training import _window_render
+
+    shipped = shipped_models(OBJECT)
+    assert (shipped.config.window_before, shipped.config.window_after,
+            shipped.config.samples) == (1.0, 4.0, 12)       # files of before the field
+    model = copy.deepcopy(shipped)
+    model.config = dataclasses.replace(model.config, window_before=2.0, window_after=6.0,
+                                       samples=10)
+    _, cams = rig_cameras(96)
+    origins, dirs = camera_rays(cams[0].intrinsics.k, cams[0].table_from_camera, 96, 96)
+    light = (0.3, -0.4, 0.85)
+    pose = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])   # object frame = table frame
+    t_hit = first_hit(model, origins, dirs)
+    idx = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)
+    assert idx.numel() > 100
+    rays = {"o": origins, "d": dirs, "t_hit": t_hit, "light": torch.tensor(light).expand(
+        origins.shape[0], 3)}
+    background = torch.ones(3)
+    with torch.no_grad():
+        fitted_rgb, fitted_alpha, _, _ = _window_render(model, rays, idx, background)
+        rgb, alpha, _, _ = render_rays([model], pose[None], origins.index_select(0, idx),
+                                       dirs.index_select(0, idx),
+                                       torch.zeros(idx.numel(), dtype=torch.long),
+                                       RenderLight(direction=light))
+    # Early termination and the colour threshold leave about 1 % of a ray's weight out.
+    np.testing.assert_allclose(alpha.numpy(), fitted_alpha.numpy(), atol=0.015)
+    np.testing.assert_allclose(rgb.numpy(), fitted_rgb.numpy(), atol=0.015)
+    model.save(Path(shipped_models.cache) / "windowed.kiloosf.pt")
+    loaded = KiloOSF.load(Path(shipped_models.cache) / "windowed.kiloosf.pt")
+    assert (loaded.config.window_before, loaded.config.window_after,
+            loaded.config.samples) == (2.0, 6.0, 10)
+    with pytest.raises(ValueError, match=f"10, 12.*{OBJECT}"):
+        render_views([model, shipped], np.stack([standing(), standing(0.1)]), cams[:1])
+    with pytest.raises(ValueError, match="samples >= 1"):
+        KiloOSFConfig(samples=0)
+
+
 def test_views_traced_once_shade_as_rendered_under_each_light(trained):
     """The light search traces its held poses once and shades every candidate light: each
     shading must be the render under that light (a spotlight, shadows, several chunks)."""

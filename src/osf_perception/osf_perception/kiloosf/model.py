@@ -40,6 +40,18 @@ class KiloOSFConfig:
     colour_hidden: int = 32
     block: int = 32                 # samples per block in grouped evaluation
     solid_density: float = 50.0     # per voxel, inside the object where no network is
+    # The quadrature the density is fitted with, so every render uses it: samples stratified
+    # over a window from before to after a ray's first occupied voxel, in voxels (ours). Files
+    # without these fields were fitted with these defaults.
+    window_before: float = 1.0
+    window_after: float = 4.0
+    samples: int = 12
+
+    def __post_init__(self):
+        if self.samples < 1 or self.window_before < 0 or self.window_after <= 0:
+            raise ValueError(f"a sample window needs samples >= 1, window_before >= 0 and "
+                             f"window_after > 0, not {self.samples}, {self.window_before}, "
+                             f"{self.window_after}")
 
     @property
     def occupancy_longest_axis(self) -> int:
@@ -162,6 +174,20 @@ class KiloOSF(nn.Module):
                 interior &= torch.roll(padded, shift, axis)[1:-1, 1:-1, 1:-1]
         idx = torch.nonzero(occ & ~interior).float()
         return self.grid_min + (idx + 0.5) * self.voxel_size
+
+    # --- the quadrature ---------------------------------------------------------------------
+    @property
+    def sample_step(self) -> float:
+        """Metres between samples along a ray (alpha = 1 - exp(-density x step))."""
+        cfg = self.config
+        return (cfg.window_before + cfg.window_after) * self.voxel_size / cfg.samples
+
+    def sample_distances(self, t_hit: torch.Tensor) -> torch.Tensor:
+        """(R, K) distances of a ray's samples along it, from its first hit t_hit (R,)."""
+        cfg = self.config
+        span = (cfg.window_before + cfg.window_after) * self.voxel_size
+        offsets = (torch.arange(cfg.samples, dtype=torch.float32) + 0.5) / cfg.samples * span
+        return t_hit[:, None] - cfg.window_before * self.voxel_size + offsets
 
     # --- the scattering function ------------------------------------------------------------
     def owners(self, points: torch.Tensor) -> torch.Tensor:

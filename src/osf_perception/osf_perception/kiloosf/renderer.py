@@ -38,9 +38,6 @@ class RenderLight:
 
 @dataclass(frozen=True)
 class RenderSettings:
-    samples: int = 12               # samples per object along a ray, around its first hit
-    window_before: float = 1.0      # window around the first hit, in occupancy voxels
-    window_after: float = 4.0
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
     termination: float = 0.01       # early ray termination at this transmittance
     colour_threshold: float = 1e-4  # samples weighing less (within their object) get no colour
@@ -56,14 +53,6 @@ class RenderResult:
     alpha: torch.Tensor   # (..., H, W) accumulated opacity
     labels: torch.Tensor  # (..., H, W) uint8: k = models[k - 1], 0 = background
     depth: torch.Tensor   # (..., H, W) expected distance along the ray, metres; inf if none
-
-
-def sample_window(t_hit: torch.Tensor, voxel: float, settings: RenderSettings) -> torch.Tensor:
-    """(R, K) sample distances stratified over [t_hit - before, t_hit + after] voxels."""
-    k = settings.samples
-    span = (settings.window_before + settings.window_after) * voxel
-    offsets = (torch.arange(k, dtype=torch.float32) + 0.5) / k * span
-    return t_hit[:, None] - settings.window_before * voxel + offsets
 
 
 def composite_weights(t: torch.Tensor, alpha: torch.Tensor, owner: torch.Tensor, objects: int,
@@ -214,7 +203,12 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
     settings = settings or RenderSettings()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, len(models), 7)
     rot, trans = pose_rt(poses)                                   # (B, N, 3, 3), (B, N, 3)
-    n_rays, n_obj, k = origins.shape[0], len(models), settings.samples
+    n_rays, n_obj = origins.shape[0], len(models)
+    counts = {model.config.samples for model in models}
+    if len(counts) > 1:
+        raise ValueError(f"the models of one scene must take as many samples a ray; these take "
+                         f"{sorted(counts)} ({', '.join(m.name for m in models)})")
+    k = counts.pop()
     pair_ray, pair_object, pair_rot, pair_t_hit, pair_view, t, alpha, geometry = (
         [] for _ in range(8))
     for i, model in enumerate(models):
@@ -223,11 +217,11 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
         t_hit = first_hit(model, o, d)
         sel = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)
         d_sel, t_sel = d.index_select(0, sel), t_hit.index_select(0, sel)
-        t_i = sample_window(t_sel, model.voxel_size, settings)                 # (S, K)
+        t_i = model.sample_distances(t_sel)                                  # (S, K_i)
         pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t_i[..., None]
         density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
-        step = (settings.window_before + settings.window_after) * model.voxel_size / k
-        alpha.append(1 - torch.exp(-density.reshape(-1, k) * step))          # (S, K)
+        alpha_i = 1 - torch.exp(-density.reshape(t_i.shape) * model.sample_step)
+        alpha.append(alpha_i)                                                 # (S, K)
         geometry.append((feature, owner_net))
         pair_ray.append(sel)
         pair_object.append(torch.full_like(sel, i))

@@ -39,7 +39,6 @@ from osf_perception.kiloosf.renderer import (
     RenderSettings,
     composite,
     render_views,
-    sample_window,
 )
 
 IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
@@ -69,8 +68,13 @@ class TrainPreset:
 PRESETS = {
     "quick": TrainPreset("quick", views=600, view_size=128, iterations=800, batch_rays=2048,
                          rays_per_view=1500, heldout_views=8),
+    # full: occupancy voxels of half the quick preset's edge (8 a cell), the sample window as
+    # long in metres (2 + 8 of them): +2.7 dB on the bottle's held-out views, +2.0 dB on its
+    # object pixels (benchmarks/README, twenty-third session).
     "full": TrainPreset("full", views=1000, view_size=256, iterations=3000, batch_rays=4096,
-                        rays_per_view=3000, edge_rays_per_view=1000),
+                        rays_per_view=3000, edge_rays_per_view=1000,
+                        model=KiloOSFConfig(occupancy_per_cell=8, window_before=2.0,
+                                            window_after=8.0)),
 }
 
 
@@ -212,17 +216,15 @@ def training_rays(model: KiloOSF, views: Views, rays_per_view: int, seed: int,
     return {k: torch.cat(v) for k, v in out.items()}
 
 
-def _window_render(model: KiloOSF, rays: dict, idx: torch.Tensor, settings: RenderSettings,
-                   background: torch.Tensor):
-    t = sample_window(rays["t_hit"][idx], model.voxel_size, settings)
+def _window_render(model: KiloOSF, rays: dict, idx: torch.Tensor, background: torch.Tensor):
+    t = model.sample_distances(rays["t_hit"][idx])
     o, d = rays["o"][idx], rays["d"][idx]
     pts = o[:, None] + d[:, None] * t[..., None]
     view = (-d)[:, None].expand_as(pts)
     light = rays["light"][idx][:, None].expand_as(pts)
     density, rgb = model(pts.reshape(-1, 3), view.reshape(-1, 3), light.reshape(-1, 3))
-    k = settings.samples
-    step = (settings.window_before + settings.window_after) * model.voxel_size / k
-    alpha = 1 - torch.exp(-density.reshape(-1, k) * step)
+    k = t.shape[1]
+    alpha = 1 - torch.exp(-density.reshape(-1, k) * model.sample_step)
     owner = torch.zeros_like(t, dtype=torch.long)
     return composite(t, alpha, rgb.reshape(-1, k, 3), owner, 1, background, 0.0)
 
@@ -235,7 +237,6 @@ def _learning_rate(preset: TrainPreset, it: int) -> float:
 def fit(model: KiloOSF, rays: dict, preset: TrainPreset, background: np.ndarray,
         checkpoint: Path | None = None, seed: int = 0, progress: bool = True) -> dict:
     """Optimise the tiny MLPs; resumes from ``checkpoint`` when it holds this run's state."""
-    settings = RenderSettings(background=tuple(background))
     bg = torch.tensor(background, dtype=torch.float32)
     optimiser = torch.optim.Adam(model.parameters(), lr=preset.learning_rate)
     start, history = 0, []
@@ -257,7 +258,7 @@ def fit(model: KiloOSF, rays: dict, preset: TrainPreset, background: np.ndarray,
             group["lr"] = _learning_rate(preset, it)
         gen = torch.Generator().manual_seed(seed * 1_000_003 + it)
         idx = torch.randint(0, n, (preset.batch_rays,), generator=gen)
-        rgb, acc, _, depth = _window_render(model, rays, idx, settings, bg)
+        rgb, acc, _, depth = _window_render(model, rays, idx, bg)
         m = rays["mask"][idx]
         loss_rgb = ((rgb - rays["rgb"][idx]) ** 2).mean()
         loss_mask = ((acc - m) ** 2).mean()
