@@ -414,6 +414,41 @@ def test_shadow_rays_darken_what_another_object_hides_from_the_light(trained):
                                atol=0.01)
 
 
+def test_silhouettes_of_a_finer_occupancy_merge_it_to_the_shell_voxels(shipped_models):
+    """Silhouettes project a shell of 4 voxels a cell edge (the full preset's 8 are under a
+    pixel and cost 6x the points): a model whose occupancy is the shipped one's voxels cut in
+    eight has the shipped one's silhouettes, and a merged voxel is opaque where most of its
+    eight are."""
+    model = shipped_models(OBJECT)
+
+    def cut(grid):
+        return grid.repeat_interleave(2, 0).repeat_interleave(2, 1).repeat_interleave(2, 2)
+
+    fine = KiloOSF(model.name, model.grid_min, model.grid_max, cut(model.occupancy),
+                   dataclasses.replace(model.config, occupancy_per_cell=8))
+    fine.dense_occupancy = cut(model.dense_occupancy)
+    _, cams = rig_cameras(96)
+    rng = np.random.default_rng(3)
+    poses = np.stack([standing(*rng.uniform(-0.1, 0.1, 2), rng.uniform(0, 6.3))
+                      for _ in range(6)])[:, None]
+    np.testing.assert_array_equal(render_silhouettes([fine], poses, cams).numpy(),
+                                  render_silhouettes([model], poses, cams).numpy())
+    coarse, size = model.surface_voxels()
+    merged, merged_size = fine.surface_voxels(4)
+    assert merged_size == pytest.approx(size)
+    np.testing.assert_allclose(merged.numpy(), coarse.numpy(), atol=1e-6)
+    assert fine.surface_voxels()[0].shape[0] > 3 * coarse.shape[0]
+    i, j, k = (int(a) for a in torch.nonzero(model.dense_occupancy)[0])   # a shell voxel
+    centre = model.grid_min + (torch.tensor([i, j, k]) + 0.5) * size
+    for left, opaque in ((5, True), (4, False)):       # of its eight fine voxels
+        dense = cut(model.dense_occupancy)
+        dense[2 * i:2 * i + 2, 2 * j:2 * j + 2, 2 * k:2 * k + 2] = (
+            torch.arange(8) < left).reshape(2, 2, 2)
+        fine.dense_occupancy = dense
+        shell = fine.surface_voxels(4)[0]
+        assert bool(((shell - centre).abs().amax(1) < 1e-6).any()) is opaque
+
+
 def test_first_hit_finds_where_each_ray_enters_the_occupancy():
     """Coarse-to-fine marching against a dense reference march, on a shape with a hole, a
     thin plate and a small cube: every hit is occupied and within half a voxel of the entry,

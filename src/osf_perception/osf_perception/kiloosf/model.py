@@ -164,16 +164,23 @@ class KiloOSF(nn.Module):
             dense[tuple(idx[keep].T)] = True
         self.dense_occupancy = dense
 
-    def surface_voxels(self) -> torch.Tensor:
-        """Centres (M, 3) of opaque voxels with a non-opaque face neighbour: the visible shell."""
-        occ = self.dense_occupancy
+    def surface_voxels(self, voxels_per_cell: int | None = None) -> tuple[torch.Tensor, float]:
+        """Centres (M, 3) of opaque voxels with a non-opaque face neighbour (the visible shell),
+        and the voxels' size. ``voxels_per_cell`` coarser than the occupancy's merges its voxels
+        into voxels that many to a cell edge, each opaque where most of its own are."""
+        occ, size = self.dense_occupancy, self.voxel_size
+        factor = self.config.occupancy_per_cell // (voxels_per_cell or
+                                                    self.config.occupancy_per_cell)
+        if factor > 1:
+            share = F.avg_pool3d(occ[None, None].float(), factor, stride=factor)[0, 0]
+            occ, size = share > 0.5, size * factor
         padded = F.pad(occ[None, None].float(), (1, 1, 1, 1, 1, 1))[0, 0] > 0
         interior = occ.clone()
         for axis in range(3):
             for shift in (-1, 1):
                 interior &= torch.roll(padded, shift, axis)[1:-1, 1:-1, 1:-1]
         idx = torch.nonzero(occ & ~interior).float()
-        return self.grid_min + (idx + 0.5) * self.voxel_size
+        return self.grid_min + (idx + 0.5) * size, size
 
     # --- the quadrature ---------------------------------------------------------------------
     @property

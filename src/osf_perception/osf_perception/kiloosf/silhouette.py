@@ -19,11 +19,18 @@ from scipy.spatial.transform import Rotation
 from osf_interfaces.arrays import CameraArrays, pose_to_matrix
 from osf_perception.kiloosf.model import KiloOSF
 
+# Shell voxels per cell edge. Finer occupancy (the full preset's 8) is merged to this: at the
+# estimator's 128 px its voxels are under a pixel, and the shell of 6x the points took the
+# searches' silhouettes 11x as long, with a worse mask IoU against the simulator (0.919 against
+# 0.961 merged; benchmarks/README, twenty-third session).
+SHELL_PER_CELL = 4
 
-def _shell(model: KiloOSF) -> torch.Tensor:
+
+def _shell(model: KiloOSF) -> tuple[torch.Tensor, float]:
+    """The model's shell voxel centres and their size, cached until its occupancy changes."""
     cached = getattr(model, "_shell_points", None)
     if cached is None or cached[0] is not model.dense_occupancy:
-        cached = (model.dense_occupancy, model.surface_voxels())
+        cached = (model.dense_occupancy, model.surface_voxels(SHELL_PER_CELL))
         model._shell_points = cached
     return cached[1]
 
@@ -95,7 +102,7 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
         # One row per (scene, camera); its last entry takes the points outside the image.
         zbuf = torch.full((rows, h * w + 1), empty, dtype=torch.int32)
         wide = []  # (row, u, v, key, reach) of the voxels splatted past their pixel
-        for i, (model, pts) in enumerate(zip(models, shells, strict=True)):
+        for i, (pts, voxel) in enumerate(shells):
             m = proj[:, i].reshape(rows * 3, 4)
             uvz = torch.addmm(m[:, 3:], m[:, :3], pts.T).view(rows, 3, -1)      # (rows, 3, P)
             z = uvz[:, 2]
@@ -110,7 +117,7 @@ def render_silhouettes(models: list[KiloOSF], poses, cameras: list[CameraArrays]
             zbuf.scatter_reduce_(1, pixel, key, reduce="amin")
             # A voxel nearer than fx * its size spans more than a pixel where it is: it is
             # splatted out to its reach (mostly none at the search's resolutions).
-            span = fx.repeat(b, 1) * model.voxel_size
+            span = fx.repeat(b, 1) * voxel
             near = front & (zc < span)
             if not bool(near.any()):
                 continue
