@@ -230,7 +230,7 @@ def test_renders_cull_to_the_boxes_projections_without_losing_a_pixel(shipped_mo
     assert (drawn[1] == 3).sum() > 20
 
 
-def test_a_render_samples_each_model_as_its_training_fitted_it(shipped_models):
+def test_a_render_samples_each_model_as_its_training_fitted_it(shipped_models, tmp_path):
     """The sample window is the model's own (saved in its file): rays rendered through the
     scene renderer composite as the training's window render of the same rays does, for a
     model whose window is not the default one; its file keeps the window, files without one
@@ -268,8 +268,8 @@ def test_a_render_samples_each_model_as_its_training_fitted_it(shipped_models):
     # Early termination and the colour threshold leave about 1 % of a ray's weight out.
     np.testing.assert_allclose(alpha.numpy(), fitted_alpha.numpy(), atol=0.015)
     np.testing.assert_allclose(rgb.numpy(), fitted_rgb.numpy(), atol=0.015)
-    model.save(Path(shipped_models.cache) / "windowed.kiloosf.pt")
-    loaded = KiloOSF.load(Path(shipped_models.cache) / "windowed.kiloosf.pt")
+    model.save(tmp_path / "windowed.kiloosf.pt")
+    loaded = KiloOSF.load(tmp_path / "windowed.kiloosf.pt")
     assert (loaded.config.window_before, loaded.config.window_after,
             loaded.config.samples) == (2.0, 6.0, 10)
     with pytest.raises(ValueError, match=f"10, 12.*{OBJECT}"):

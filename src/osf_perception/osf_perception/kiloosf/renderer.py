@@ -217,11 +217,10 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
         t_hit = first_hit(model, o, d)
         sel = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)
         d_sel, t_sel = d.index_select(0, sel), t_hit.index_select(0, sel)
-        t_i = model.sample_distances(t_sel)                                  # (S, K_i)
+        t_i = model.sample_distances(t_sel)                                  # (S, K)
         pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t_i[..., None]
         density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
-        alpha_i = 1 - torch.exp(-density.reshape(t_i.shape) * model.sample_step)
-        alpha.append(alpha_i)                                                 # (S, K)
+        alpha.append(1 - torch.exp(-density.reshape(t_i.shape) * model.sample_step))
         geometry.append((feature, owner_net))
         pair_ray.append(sel)
         pair_object.append(torch.full_like(sel, i))
