@@ -515,3 +515,95 @@ def test_grid_lookups_equal_indexing_with_an_inside_test():
                        reference(grown, model.cell_size, False))
     assert torch.equal(model.owners(points), reference(model.cell_net, model.cell_size, -1))
     assert model.occupied(points).any() and not model.occupied(points[:5]).any()
+
+
+def _two_models():
+    """Two blocks with ragged surfaces in boxes of their own, untrained but different networks."""
+    gen = torch.Generator().manual_seed(11)
+    torch.manual_seed(11)
+    occ_a = torch.rand(64, 32, 16, generator=gen) > 0.5
+    occ_a[6:58, 6:26, 3:13] = True
+    occ_b = torch.rand(32, 32, 64, generator=gen) > 0.5
+    occ_b[5:27, 5:27, 5:59] = True
+    a = KiloOSF("a", (0.0, 0.0, 0.0), (0.16, 0.08, 0.04), occ_a)
+    b = KiloOSF("b", (-0.03, -0.05, 0.0), (0.03, 0.01, 0.12), occ_b)
+    for model in (a, b):
+        with torch.no_grad():
+            for p in model.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=gen))
+    return a, b
+
+
+def test_a_scene_stack_reads_each_objects_own_grids_and_networks():
+    """The stacked scene (one call per step for every object) gives each point its own
+    object's occupancy, cells and networks, the same as that model alone; and a stack follows a
+    model whose weights change in place."""
+    from osf_perception.kiloosf.model import EMPTY, SOLID
+    from osf_perception.kiloosf.scene import scene_models
+
+    a, b = _two_models()
+    stack = scene_models([a, b])
+    gen = torch.Generator().manual_seed(12)
+    obj = torch.arange(40) % 2
+    lo, hi = stack.grid_min.index_select(0, obj), stack.grid_max.index_select(0, obj)
+    points = lo[:, None] - 0.01 + torch.rand(40, 25, 3, generator=gen) * (hi - lo + 0.02)[:, None]
+    points[0, :3] = float("nan")
+    own = [points[obj == i].reshape(-1, 3) for i in (0, 1)]
+    for kind in ("fine", "coarse", "owners"):
+        got = getattr(stack, kind)(points, obj)
+        for i, model in enumerate((a, b)):
+            expected = model.lookup(kind)(own[i])
+            if kind == "owners":
+                expected = torch.where(expected >= 0, expected + i * a.networks, expected)
+            assert torch.equal(got[obj == i].reshape(-1), expected), (kind, i)
+    density, feature, owner = stack.geometry(points, obj)
+    rows = obj.repeat_interleave(points.shape[1])
+    dirs = torch.nn.functional.normalize(torch.randn(rows.shape[0], 3, generator=gen), dim=1)
+    light = torch.nn.functional.normalize(torch.randn(rows.shape[0], 3, generator=gen), dim=1)
+    rgb = stack.scattering_encoded(feature, owner, a.encode_directions(dirs, light))
+    for i, model in enumerate((a, b)):
+        d_own, rgb_own = model(own[i], dirs[rows == i], light[rows == i])
+        torch.testing.assert_close(density[rows == i], d_own)
+        torch.testing.assert_close(rgb[rows == i], rgb_own)
+        assert ((owner[rows == i] >= 0).sum() > 100 and (owner[rows == i] == SOLID).any()
+                and (owner[rows == i] == EMPTY).any())
+    with torch.no_grad():
+        b.colour_out.weight.zero_()                        # b turns black
+        b.colour_out.bias.fill_(-20.0)
+    rgb = scene_models([a, b]).scattering_encoded(feature, owner,
+                                                  a.encode_directions(dirs, light))
+    networked = owner >= 0
+    assert (rgb[(rows == 1) & networked] < 1e-6).all()
+    assert (rgb[(rows == 0) & networked] > 1e-3).any()
+
+
+def test_model_files_keep_each_frequencys_sines_and_cosines_together(tmp_path):
+    """Model files hold the first layer's rows in the order [x, sin_k, cos_k for each k] (every
+    file trained before the encoding was reordered): applied to that encoding, a file's weights
+    give the loaded model's density, which is the saved model's."""
+    from osf_perception.kiloosf.model import SOLID
+
+    model, _ = _two_models()
+    model.save(tmp_path / "a.kiloosf.pt")
+    doc = torch.load(tmp_path / "a.kiloosf.pt", weights_only=False)
+    w = {k: v.float() for k, v in doc["weights"].items()}
+    loaded = KiloOSF.load(tmp_path / "a.kiloosf.pt")
+    gen = torch.Generator().manual_seed(13)
+    points = torch.rand(4000, 3, generator=gen) * torch.tensor([0.16, 0.08, 0.04])
+    net = loaded.owners(points)
+    keep = net >= 0
+    x = (points[keep] - (loaded.grid_min + loaded.grid_max) / 2) / loaded._half_extent
+    angles = x[:, None, :] * (2.0 ** torch.arange(10.0) * math.pi)[:, None]      # (N, 10, 3)
+    enc = torch.cat([x, torch.cat([angles.sin(), angles.cos()], -1).flatten(1)], -1)
+    n = net[keep]
+
+    def layer(h, name):
+        return torch.einsum("ni,nio->no", h, w[f"{name}.weight"][n]) + w[f"{name}.bias"][n, 0]
+
+    h = torch.relu(layer(torch.relu(layer(enc, "layer1")), "layer2"))
+    expected = torch.nn.functional.softplus(layer(h, "density_feature")[:, 0] - 1.0) \
+        / loaded.voxel_size
+    density = loaded(points)[0]
+    torch.testing.assert_close(density[keep], expected, rtol=1e-4, atol=1e-3)
+    torch.testing.assert_close(density, model(points)[0], rtol=1e-2, atol=1e-2)  # half on disk
+    assert keep.sum() > 500 and (net == SOLID).any()

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from osf_common.model_files import read_model_file, write_model_file
-from osf_perception.kiloosf.encoding import encoded_size, frequency_encoding
+from osf_perception.kiloosf.encoding import encoded_size, file_order, frequency_encoding
 from osf_perception.kiloosf.tiny_mlps import Blocks, GroupedLinear
 
 FILE_FORMAT = "osf-push-kiloosf"
@@ -109,6 +109,9 @@ class KiloOSF(nn.Module):
         self.colour_hidden = GroupedLinear(n, cfg.feature + 2 * dir_in, cfg.colour_hidden)
         self.colour_out = GroupedLinear(n, cfg.colour_hidden, 3)
         self._half_extent = float((self.grid_max - self.grid_min).max()) / 2
+        # Drawn in the files' order of inputs, so a seed gives the model it gave before.
+        with torch.no_grad():
+            self._load_weights({k: v.clone() for k, v in self._weights().items()})
 
     # --- geometry ---------------------------------------------------------------------------
     @property
@@ -126,12 +129,17 @@ class KiloOSF(nn.Module):
         """Whether object-frame points (N, 3) lie in an occupied voxel; False outside the grid.
         ``coarse``: in a cell holding an occupied voxel, grown by one cell (a safe first pass for
         marching)."""
-        if coarse:
-            lookup = self._lookup("coarse", self.occupancy, self.cell_size, False,
-                                  self._grown_cells)
-        else:
-            lookup = self._lookup("fine", self.occupancy, self.voxel_size, False)
-        return lookup(points)
+        return self.lookup("coarse" if coarse else "fine")(points)
+
+    def lookup(self, kind: str) -> GridLookup:
+        """The table behind ``occupied`` ("fine", "coarse") or ``owners`` ("owners")."""
+        if kind == "coarse":
+            return self._lookup(kind, self.occupancy, self.cell_size, False, self._grown_cells)
+        if kind == "fine":
+            return self._lookup(kind, self.occupancy, self.voxel_size, False)
+        if kind == "owners":
+            return self._lookup(kind, self.cell_net, self.cell_size, EMPTY)
+        raise ValueError(f"no lookup {kind!r}: 'fine', 'coarse' or 'owners'")
 
     def _grown_cells(self, occupancy: torch.Tensor) -> torch.Tensor:
         """Cells holding any occupied voxel, grown by one cell."""
@@ -199,7 +207,7 @@ class KiloOSF(nn.Module):
     # --- the scattering function ------------------------------------------------------------
     def owners(self, points: torch.Tensor) -> torch.Tensor:
         """The cell code of each object-frame point: network index, EMPTY or SOLID."""
-        return self._lookup("owners", self.cell_net, self.cell_size, EMPTY)(points)
+        return self.lookup("owners")(points)
 
     def geometry(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Density (N,) per metre, feature (N, F) and owner (N,) at object-frame points."""
@@ -259,6 +267,36 @@ class KiloOSF(nn.Module):
         return density, self.scattering(feature, owner, view_dirs, light_dirs)
 
     # --- file -------------------------------------------------------------------------------
+    def _weights(self) -> dict[str, torch.Tensor]:
+        return {k: v for k, v in self.state_dict().items()
+                if k.startswith(("layer", "density", "colour"))}
+
+    def _file_rows(self) -> dict[str, torch.Tensor]:
+        """Per weight taking an encoding: the index of each file row among this model's input
+        columns (files keep each frequency's sines and cosines together; see file_order)."""
+        cfg = self.config
+        directions = file_order(3, cfg.direction_frequencies)
+        size = directions.numel()
+        return {"layer1.weight": file_order(3, cfg.position_frequencies),
+                "colour_hidden.weight": torch.cat([torch.arange(cfg.feature),
+                                                   cfg.feature + directions,
+                                                   cfg.feature + size + directions])}
+
+    def _file_weights(self) -> dict[str, torch.Tensor]:
+        rows = self._file_rows()
+        return {k: v.index_select(1, rows[k]) if k in rows else v
+                for k, v in self._weights().items()}
+
+    def _load_weights(self, weights: dict[str, torch.Tensor]) -> None:
+        """Take weights in the files' row order."""
+        rows = self._file_rows()
+        ours = {}
+        for k, v in weights.items():
+            if k in rows:
+                v = torch.empty_like(v).index_copy_(1, rows[k], v)
+            ours[k] = v
+        self.load_state_dict(ours, strict=False)
+
     def save(self, path: str | Path, report: dict | None = None) -> None:
         """Write the versioned model file atomically (object name, bbox, occupancy, config)."""
         lo, hi = self.bbox
@@ -268,8 +306,7 @@ class KiloOSF(nn.Module):
             "grid_max": self.grid_max.tolist(), "occupancy": self.occupancy.clone(),
             "dense_occupancy": self.dense_occupancy.clone(),
             # Half precision on disk halves the file; renders change by under 1/255.
-            "weights": {k: v.half() for k, v in self.state_dict().items()
-                        if k.startswith(("layer", "density", "colour"))},
+            "weights": {k: v.half() for k, v in self._file_weights().items()},
             "report": report or {}})
 
     @classmethod
@@ -282,16 +319,14 @@ class KiloOSF(nn.Module):
         try:
             model = cls(doc["name"], doc["grid_min"], doc["grid_max"], doc["occupancy"],
                         KiloOSFConfig(**doc["config"]))
-            model.load_state_dict({k: v.float() for k, v in doc["weights"].items()},
-                                  strict=False)
+            model._load_weights({k: v.float() for k, v in doc["weights"].items()})
             model.dense_occupancy = torch.as_tensor(doc["dense_occupancy"], dtype=torch.bool)
             if model.dense_occupancy.shape != model.occupancy.shape:
                 raise ValueError("dense_occupancy and occupancy differ in shape")
-            missing = {k for k in model.state_dict() if k.startswith(
-                ("layer", "density", "colour"))} - set(doc["weights"])
+            missing = set(model._weights()) - set(doc["weights"])
             if missing:
                 raise KeyError(f"weights missing: {sorted(missing)}")
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as err:
             raise ModelFileError(f"{path} does not match its own description: {err}") from None
         model.report = doc.get("report", {})
         model.eval()

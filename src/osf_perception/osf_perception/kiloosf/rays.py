@@ -6,11 +6,11 @@ rays are unit-length in the table frame and moved into each object's frame by it
 
 from __future__ import annotations
 
-from functools import partial
-
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
+
+from osf_perception.kiloosf.scene import scene_models
 
 
 def pose_rt(pose) -> tuple[torch.Tensor, torch.Tensor]:
@@ -46,27 +46,31 @@ def ray_box(origins: torch.Tensor, dirs: torch.Tensor, lo: torch.Tensor,
     return t_near, t_far, t_far > t_near
 
 
-def _march(occupied, origins, dirs, t_start, t_end, step, chunk=4096):
-    """First sample (every ``step`` from t_start) that ``occupied`` finds occupied; inf if
-    none before t_end."""
+def _march(lookup, obj, origins, dirs, t_start, t_end, step, chunk=4096):
+    """First sample (every ``step`` (R,) from t_start) that ``lookup`` (a scene's stacked
+    occupancy) finds occupied in the grid of each ray's object ``obj``; inf if none before
+    t_end."""
     out = torch.full((origins.shape[0],), float("inf"))
     if origins.shape[0] == 0:
         return out
-    n_steps = int(torch.ceil((t_end - t_start).max() / step).clamp(min=1))
-    ts = (torch.arange(n_steps, dtype=torch.float32) + 0.5) * step
+    n_steps = int(torch.ceil(((t_end - t_start) / step).max()).clamp(min=1))
+    ts = torch.arange(n_steps, dtype=torch.float32) + 0.5
     for start in range(0, origins.shape[0], chunk):
         sl = slice(start, start + chunk)
-        t = t_start[sl, None] + ts                                     # (R, S)
+        t = t_start[sl, None] + ts * step[sl, None]                    # (R, S)
         pts = origins[sl, None] + dirs[sl, None] * t[..., None]
-        hit = occupied(pts.reshape(-1, 3)).reshape(t.shape) & (t < t_end[sl, None])
+        hit = lookup(pts, obj[sl]) & (t < t_end[sl, None])
         first = torch.argmax(hit.to(torch.uint8), dim=-1)
         t_first = t.gather(1, first[:, None])[:, 0]
         out[sl] = torch.where(hit.any(-1), t_first, torch.full_like(t_first, float("inf")))
     return out
 
 
-def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+def first_hit(models, origins: torch.Tensor, dirs: torch.Tensor,
+              obj: torch.Tensor | None = None) -> torch.Tensor:
     """Distance to the first occupied voxel along object-frame rays; inf where there is none.
+    ``models``: one KiloOSF (every ray in its frame), or a scene's ``SceneModels`` with each
+    ray's object ``obj`` (R,).
 
     Coarse to fine: march the cell grid (occupied cells grown by one) a cell per step, then the
     voxel grid at half a voxel per step from a cell before the coarse hit. The answer is within
@@ -74,27 +78,31 @@ def first_hit(model, origins: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
     the grown cells before it reaches an occupied one (or enters the box within a cell of it),
     so a step of a cell cannot miss them (half a cell, before, took twice the coarse samples);
     and every fine sample lies on one grid of half voxels from the box's entry, so the answer
-    is the one a fine march over the whole ray would give.
+    is the one a fine march over the whole ray would give (up to the rounding of a sample's
+    distance).
     """
+    if obj is None:
+        models, obj = scene_models([models]), torch.zeros(origins.shape[0], dtype=torch.long)
     out = torch.full((origins.shape[0],), float("inf"))
-    t_near, t_far, hit = ray_box(origins, dirs, model.grid_min, model.grid_max)
+    t_near, t_far, hit = ray_box(origins, dirs, models.grid_min.index_select(0, obj),
+                                 models.grid_max.index_select(0, obj))
     idx = torch.nonzero(hit).squeeze(1)
     if idx.numel() == 0:
         return out
-    o, d = origins.index_select(0, idx), dirs.index_select(0, idx)
+    o, d, ob = origins.index_select(0, idx), dirs.index_select(0, idx), obj.index_select(0, idx)
     t0, t1 = t_near.index_select(0, idx), t_far.index_select(0, idx)
-    t_c = _march(partial(model.occupied, coarse=True), o, d, t0, t1, model.cell_size)
+    cell, voxel = models.cell_size.index_select(0, ob), models.voxel_size.index_select(0, ob)
+    t_c = _march(models.coarse, ob, o, d, t0, t1, cell)
     found = torch.nonzero(torch.isfinite(t_c)).squeeze(1)
-    t1_found = t1.index_select(0, found)
-    start = torch.maximum(t_c.index_select(0, found) - model.cell_size,
-                          t0.index_select(0, found))
-    window = torch.minimum(start + 4 * model.cell_size, t1_found)
-    t_f = _march(model.occupied, o.index_select(0, found), d.index_select(0, found), start,
-                 window, model.voxel_size / 2)
+    t1_found, cell, half = t1.index_select(0, found), cell.index_select(0, found), \
+        voxel.index_select(0, found) / 2
+    o, d, ob = o.index_select(0, found), d.index_select(0, found), ob.index_select(0, found)
+    start = torch.maximum(t_c.index_select(0, found) - cell, t0.index_select(0, found))
+    window = torch.minimum(start + 4 * cell, t1_found)
+    t_f = _march(models.fine, ob, o, d, start, window, half)
     rest = torch.nonzero(~torch.isfinite(t_f) & (window < t1_found)).squeeze(1)
     if rest.numel():  # grazing rays that pass the first occupied cells: march on to the end
-        sel = found[rest]
-        t_f[rest] = _march(model.occupied, o[sel], d[sel], window[rest], t1[sel],
-                           model.voxel_size / 2)
+        t_f[rest] = _march(models.fine, ob[rest], o[rest], d[rest], window[rest],
+                           t1_found[rest], half[rest])
     out[idx[found]] = t_f
     return out

@@ -22,6 +22,7 @@ import torch
 from osf_interfaces.arrays import CameraArrays
 from osf_perception.kiloosf.model import KiloOSF
 from osf_perception.kiloosf.rays import camera_rays, first_hit, pose_rt, ray_box
+from osf_perception.kiloosf.scene import SceneModels, scene_models
 
 
 @dataclass(frozen=True)
@@ -115,10 +116,9 @@ class _Samples:
     pair: torch.Tensor         # (M,) each visible sample's pair, its distance along the ray
     t: torch.Tensor
     slot: torch.Tensor         # (M,) its flat index into the rays' (R * N * K) samples
-    feature: torch.Tensor      # (M, F) its feature and owning network
+    feature: torch.Tensor      # (M, F) its feature and owning network (in the scene's stack)
     owner_net: torch.Tensor
-    pair_bounds: list[int]     # object i's pairs are [pair_bounds[i], pair_bounds[i + 1]),
-    bounds: list[int]          # its visible samples [bounds[i], bounds[i + 1])
+    pair_bounds: list[int]     # object i's pairs are [pair_bounds[i], pair_bounds[i + 1])
 
 
 @dataclass
@@ -127,6 +127,7 @@ class RayTrace:
     density, features and compositing weights. ``shade`` adds a light; a light search at fixed
     poses traces once and shades every candidate light (about a third of a render each)."""
     models: list
+    stack: SceneModels
     rot: torch.Tensor          # (B, N, 3, 3), (B, N, 3) the scenes' object poses
     trans: torch.Tensor
     origins: torch.Tensor      # (R, 3) table-frame rays and their scenes (R,)
@@ -161,18 +162,12 @@ class RayTrace:
                     light.position, dtype=torch.float32)
                 axis = axis / axis.norm().clamp(min=1e-9)
                 gain = gain * (-(to_light @ axis)).clamp(min=0.0)
-        rgb = []
-        for i, model in enumerate(self.models):
-            (pa, pb), (a, b) = smp.pair_bounds[i:i + 2], smp.bounds[i:i + 2]
-            if light.position is None:
-                directions = model.encode_directions(smp.pair_view[pa:pb], l_pair[pa:pb])
-                directions = directions.index_select(0, smp.pair[a:b] - pa)
-            else:
-                directions = model.encode_directions(
-                    smp.pair_view.index_select(0, smp.pair[a:b]), l_obj[a:b])
-            rgb.append(model.scattering_encoded(smp.feature[a:b], smp.owner_net[a:b],
-                                                directions))
-        rgb = torch.cat(rgb)
+        encode = self.models[0].encode_directions     # the scene's models share it
+        if light.position is None:
+            directions = encode(smp.pair_view, l_pair).index_select(0, smp.pair)
+        else:
+            directions = encode(smp.pair_view.index_select(0, smp.pair), l_obj)
+        rgb = self.stack.scattering_encoded(smp.feature, smp.owner_net, directions)
         rgb = (rgb * gain[:, None]).clamp(0, 1)
         n_models = len(self.models)
         if s.shadows and n_models > 1:
@@ -182,7 +177,7 @@ class RayTrace:
                 ray = smp.pair_ray[pa:pb]
                 hit = self.origins.index_select(0, ray) + self.dirs.index_select(0, ray) \
                     * smp.pair_t_hit[pa:pb, None]
-                lit[pa:pb] = _shadow(self.models, i, self.rot, self.trans,
+                lit[pa:pb] = _shadow(self.stack, i, self.rot, self.trans,
                                     self.scene.index_select(0, ray), hit, light, s)
             rgb = rgb * lit.index_select(0, smp.pair)[:, None]
         colours = torch.zeros(self.weight.numel(), 3)
@@ -197,9 +192,10 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
     """Table-frame rays of scenes ``scene`` (R,) whose object poses are ``poses`` (B, N, 7),
     traced up to their light (``RayTrace.shade``).
 
-    Each object's samples on every ray go through its networks at once; those behind a nearer
-    opaque object get no weight in compositing (early termination). A call per object and depth
-    rank cost more: each call costs ~0.5 ms beyond its samples, and the farther ranks are few."""
+    Every object's samples on every ray go through the scene's networks at once; those behind
+    a nearer opaque object get no weight in compositing (early termination). A call per object
+    and depth rank cost more: each call costs ~0.5 ms beyond its samples, and the farther ranks
+    are few."""
     settings = settings or RenderSettings()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, len(models), 7)
     rot, trans = pose_rt(poses)                                   # (B, N, 3, 3), (B, N, 3)
@@ -209,27 +205,24 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
         raise ValueError(f"the models of one scene must take as many samples a ray; these take "
                          f"{sorted(counts)} ({', '.join(m.name for m in models)})")
     k = counts.pop()
-    pair_ray, pair_object, pair_rot, pair_t_hit, pair_view, t, alpha, geometry = (
-        [] for _ in range(8))
-    for i, model in enumerate(models):
-        r, tr = _pose_of(rot, trans, scene, i)
-        o, d = _to_object(origins - tr, r), _to_object(dirs, r)
-        t_hit = first_hit(model, o, d)
-        sel = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)
-        d_sel, t_sel = d.index_select(0, sel), t_hit.index_select(0, sel)
-        t_i = model.sample_distances(t_sel)                                  # (S, K)
-        pts = o.index_select(0, sel)[:, None] + d_sel[:, None] * t_i[..., None]
-        density, feature, owner_net = model.geometry(pts.reshape(-1, 3))
-        alpha.append(1 - torch.exp(-density.reshape(t_i.shape) * model.sample_step))
-        geometry.append((feature, owner_net))
-        pair_ray.append(sel)
-        pair_object.append(torch.full_like(sel, i))
-        pair_rot.append(r.index_select(0, sel))
-        pair_t_hit.append(t_sel)
-        pair_view.append(-d_sel)
-        t.append(t_i)
-    pair_ray, pair_object, t = torch.cat(pair_ray), torch.cat(pair_object), torch.cat(t)
-    alpha = torch.cat(alpha)                                                      # (P, K)
+    stack = scene_models(models)
+    # Every (ray, object) pair, object after object, in the object's frame.
+    obj = torch.arange(n_obj).repeat_interleave(n_rays)
+    r_all = rot.index_select(0, scene).transpose(0, 1).reshape(-1, 3, 3)        # (N * R, 3, 3)
+    tr_all = trans.index_select(0, scene).transpose(0, 1).reshape(-1, 3)
+    o_all = _to_object(origins.repeat(n_obj, 1) - tr_all, r_all)
+    d_all = _to_object(dirs.repeat(n_obj, 1), r_all)
+    t_hit = first_hit(stack, o_all, d_all, obj)
+    sel = torch.nonzero(torch.isfinite(t_hit)).squeeze(1)                       # the pairs
+    pair_object, pair_ray = sel // n_rays, sel % n_rays
+    pair_counts = torch.bincount(pair_object, minlength=n_obj)
+    d_sel, t_sel = d_all.index_select(0, sel), t_hit.index_select(0, sel)
+    t = torch.cat([m.sample_distances(t_m) for m, t_m in                         # (P, K)
+                   zip(models, torch.split(t_sel, pair_counts.tolist()), strict=True)])
+    pts = o_all.index_select(0, sel)[:, None] + d_sel[:, None] * t[..., None]
+    density, feature, owner_net = stack.geometry(pts, pair_object)
+    step = torch.tensor([m.sample_step for m in models]).index_select(0, pair_object)
+    alpha = 1 - torch.exp(-density.reshape(-1, k) * step[:, None])               # (P, K)
     # Each sample's place among its ray's N * K: the object's K columns.
     slot = (((pair_ray * n_obj + pair_object) * k)[:, None] + torch.arange(k)).reshape(-1)
     t_all = torch.full((n_rays * n_obj * k,), float("inf")).index_put_((slot,), t.reshape(-1))
@@ -241,19 +234,13 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
     # Colour only the samples whose weight can show.
     placed = torch.zeros_like(weight).scatter_(1, order, weight).reshape(-1)
     visible = torch.nonzero(placed.index_select(0, slot) > settings.colour_threshold).squeeze(1)
-    pair = visible // k
-    # Samples are in object order: object i's visible ones follow those of the objects before.
-    ends = torch.cumsum(torch.tensor([f.shape[0] for f, _ in geometry]), 0)
-    bounds = [0, *torch.searchsorted(visible, ends).tolist()]
-    samples = _Samples(torch.cat(pair_rot), pair_ray, torch.cat(pair_t_hit),
-                       torch.cat(pair_view), pair, t.reshape(-1).index_select(0, visible),
-                       slot.index_select(0, visible),
-                       torch.cat([f for f, _ in geometry]).index_select(0, visible),
-                       torch.cat([n for _, n in geometry]).index_select(0, visible),
-                       [0, *(ends // k).tolist()], bounds)
+    samples = _Samples(r_all.index_select(0, sel), pair_ray, t_sel, -d_sel, visible // k,
+                       t.reshape(-1).index_select(0, visible), slot.index_select(0, visible),
+                       feature.index_select(0, visible), owner_net.index_select(0, visible),
+                       [0, *torch.cumsum(pair_counts, 0).tolist()])
     labels = torch.where(acc > 0.5, per_object.argmax(1) + 1, torch.zeros_like(acc).long())
-    return RayTrace(list(models), rot, trans, origins, dirs, scene, samples, order, weight, acc,
-                    labels.to(torch.uint8), depth, settings)
+    return RayTrace(list(models), stack, rot, trans, origins, dirs, scene, samples, order,
+                    weight, acc, labels.to(torch.uint8), depth, settings)
 
 
 def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.Tensor,
@@ -266,8 +253,9 @@ def render_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch
     return trace.shade(light), trace.acc, trace.labels, trace.depth
 
 
-def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tensor:
-    """Per point: 1, or shadow_factor where another object blocks the way to the light."""
+def _shadow(stack: SceneModels, i, rot, trans, scene, points, light, settings) -> torch.Tensor:
+    """Per point of object ``i``: 1, or shadow_factor where another object blocks the way to
+    the light (one march for all the others)."""
     if light.position is None:
         to_light = torch.tensor(light.direction, dtype=torch.float32).expand_as(points)
         reach = torch.full((points.shape[0],), float("inf"))
@@ -275,13 +263,14 @@ def _shadow(models, i, rot, trans, scene, points, light, settings) -> torch.Tens
         to_light = torch.tensor(light.position, dtype=torch.float32) - points
         reach = to_light.norm(dim=-1)
     to_light = to_light / to_light.norm(dim=-1, keepdim=True)
-    blocked = torch.zeros(points.shape[0], dtype=torch.bool)
-    for j, other in enumerate(models):
-        if j == i:
-            continue
-        r, tr = _pose_of(rot, trans, scene, j)
-        t = first_hit(other, _to_object(points - tr, r), _to_object(to_light, r))
-        blocked |= t < reach
+    others = [j for j in range(len(stack.models)) if j != i]
+    r = rot[:, others].index_select(0, scene).transpose(0, 1).reshape(-1, 3, 3)
+    tr = trans[:, others].index_select(0, scene).transpose(0, 1).reshape(-1, 3)
+    n = points.shape[0]
+    t = first_hit(stack, _to_object(points.repeat(len(others), 1) - tr, r),
+                  _to_object(to_light.repeat(len(others), 1), r),
+                  torch.tensor(others).repeat_interleave(n))
+    blocked = (t.reshape(len(others), n) < reach).any(0)
     return torch.where(blocked, torch.full_like(reach, settings.shadow_factor),
                        torch.ones_like(reach))
 

@@ -63,5 +63,12 @@ class GroupedLinear(nn.Module):
 
     def forward(self, x: torch.Tensor, blocks: Blocks) -> torch.Tensor:
         """x: (blocks, block, fan_in) -> (blocks, block, fan_out)."""
-        net = blocks.block_net
-        return torch.baddbmm(self.bias.index_select(0, net), x, self.weight.index_select(0, net))
+        return grouped_linear(x, self.weight, self.bias, blocks)
+
+
+def grouped_linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,
+                   blocks: Blocks) -> torch.Tensor:
+    """Each block of x (blocks, block, fan_in) through its network's weight (networks, fan_in,
+    fan_out) and bias (networks, 1, fan_out)."""
+    net = blocks.block_net
+    return torch.baddbmm(bias.index_select(0, net), x, weight.index_select(0, net))

@@ -242,7 +242,7 @@ def fit(model: KiloOSF, rays: dict, preset: TrainPreset, background: np.ndarray,
     start, history = 0, []
     # A checkpoint resumes the same run; asking for more iterations extends it.
     key = {"preset": {k: v for k, v in dataclasses.asdict(preset).items() if k != "iterations"},
-           "seed": seed, "name": model.name}
+           "seed": seed, "name": model.name, "encoding": "sines, then cosines"}
     if checkpoint is not None and checkpoint.is_file():
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
         if state.get("key") == key and torch.equal(state["occupancy"], model.occupancy):
