@@ -58,8 +58,7 @@ def _march(lookup, obj, origins, dirs, t_start, t_end, step, chunk=4096):
     for start in range(0, origins.shape[0], chunk):
         sl = slice(start, start + chunk)
         t = t_start[sl, None] + ts * step[sl, None]                    # (R, S)
-        pts = origins[sl, None] + dirs[sl, None] * t[..., None]
-        hit = lookup(pts, obj[sl]) & (t < t_end[sl, None])
+        hit = lookup.along(origins[sl], dirs[sl], t, obj[sl]) & (t < t_end[sl, None])
         first = torch.argmax(hit.to(torch.uint8), dim=-1)
         t_first = t.gather(1, first[:, None])[:, 0]
         out[sl] = torch.where(hit.any(-1), t_first, torch.full_like(t_first, float("inf")))

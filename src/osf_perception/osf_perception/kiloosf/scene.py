@@ -46,6 +46,18 @@ class StackedLookup:
         flat = (ijk * per_row(self.strides)).sum(-1) + per_row(self.offset)
         return self.values.index_select(0, flat.long().reshape(-1)).reshape(points.shape[:-1])
 
+    def along(self, origins: torch.Tensor, dirs: torch.Tensor, t: torch.Tensor,
+              obj: torch.Tensor) -> torch.Tensor:
+        """Values at origins + dirs * t (R, S) along rays (R, 3) of objects ``obj`` (R,): the
+        rays moved into grid units once, so each sample costs a multiply-add (a march's many)."""
+        size = self.size.index_select(0, obj)[:, None]
+        start = (origins - self.origin.index_select(0, obj)) / size + 1
+        ijk = torch.floor(torch.addcmul(start[:, None], (dirs / size)[:, None], t[..., None]))
+        ijk = torch.minimum(ijk.clamp_(min=0), self.top.index_select(0, obj)[:, None])
+        flat = torch.baddbmm(self.offset.index_select(0, obj)[:, None, None], ijk.nan_to_num_(0.0),
+                             self.strides.index_select(0, obj)[..., None])
+        return self.values.index_select(0, flat.long().reshape(-1)).reshape(t.shape)
+
 
 def _shape(model: KiloOSF) -> tuple:
     c = model.config
