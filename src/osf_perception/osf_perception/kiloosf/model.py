@@ -220,12 +220,8 @@ class KiloOSF(nn.Module):
         have = torch.nonzero(net >= 0).squeeze(1)
         if have.numel() == 0:
             return density, feature, net
-        blocks = Blocks(net.index_select(0, have), self.networks, cfg.block)
         x = (points.index_select(0, have) - (self.grid_min + self.grid_max) / 2) / self._half_extent
-        h = blocks.pack(frequency_encoding(x, cfg.position_frequencies))
-        h = F.relu(self.layer1(h, blocks))
-        h = F.relu(self.layer2(h, blocks))
-        out = blocks.unpack(self.density_feature(h, blocks))
+        out = position_networks(self._layer, x, net.index_select(0, have), self.networks, cfg)
         density = density.index_put((have,), F.softplus(out[:, 0] - 1.0) / self.voxel_size)
         feature = feature.index_put((have,), out[:, 1:])
         return density, feature, net
@@ -247,15 +243,11 @@ class KiloOSF(nn.Module):
     def scattering_encoded(self, feature: torch.Tensor, owner: torch.Tensor,
                            directions: torch.Tensor) -> torch.Tensor:
         """``scattering`` from ``encode_directions``' encoding of the directions."""
-        cfg = self.config
-        rgb = torch.full((feature.shape[0], 3), 0.5, dtype=feature.dtype)
-        have = torch.nonzero(owner >= 0).squeeze(1)
-        if have.numel() == 0:
-            return rgb
-        blocks = Blocks(owner.index_select(0, have), self.networks, cfg.block)
-        enc = torch.cat([feature.index_select(0, have), directions.index_select(0, have)], -1)
-        c = F.relu(self.colour_hidden(blocks.pack(enc), blocks))
-        return rgb.index_put((have,), torch.sigmoid(blocks.unpack(self.colour_out(c, blocks))))
+        return colour_networks(self._layer, feature, owner, directions, self.networks,
+                               self.config)
+
+    def _layer(self, name: str, x: torch.Tensor, blocks: Blocks) -> torch.Tensor:
+        return getattr(self, name)(x, blocks)
 
     def forward(self, points: torch.Tensor, view_dirs: torch.Tensor | None = None,
                 light_dirs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -335,6 +327,32 @@ class KiloOSF(nn.Module):
     def size_bytes(self) -> int:
         return sum(p.numel() * p.element_size() for p in self.parameters()) + \
             self.occupancy.numel() // 8
+
+
+def position_networks(layer, x: torch.Tensor, owner: torch.Tensor, networks: int,
+                      cfg: KiloOSFConfig) -> torch.Tensor:
+    """(N, 1 + F) raw density and feature of normalised positions x (N, 3), each through its
+    network ``owner`` (N,) of ``networks``; ``layer(name, x, blocks)`` applies a named layer
+    (one model's, or a scene's stack of them)."""
+    blocks = Blocks(owner, networks, cfg.block)
+    h = blocks.pack(frequency_encoding(x, cfg.position_frequencies))
+    h = F.relu(layer("layer1", h, blocks))
+    h = F.relu(layer("layer2", h, blocks))
+    return blocks.unpack(layer("density_feature", h, blocks))
+
+
+def colour_networks(layer, feature: torch.Tensor, owner: torch.Tensor, directions: torch.Tensor,
+                    networks: int, cfg: KiloOSFConfig) -> torch.Tensor:
+    """RGB (N, 3) of samples from their features, owners (EMPTY and SOLID give grey) and
+    encoded directions, through ``layer`` as in ``position_networks``."""
+    rgb = torch.full((feature.shape[0], 3), 0.5, dtype=feature.dtype)
+    have = torch.nonzero(owner >= 0).squeeze(1)
+    if have.numel() == 0:
+        return rgb
+    blocks = Blocks(owner.index_select(0, have), networks, cfg.block)
+    enc = torch.cat([feature.index_select(0, have), directions.index_select(0, have)], -1)
+    c = F.relu(layer("colour_hidden", blocks.pack(enc), blocks))
+    return rgb.index_put((have,), torch.sigmoid(blocks.unpack(layer("colour_out", c, blocks))))
 
 
 class GridLookup:

@@ -93,10 +93,11 @@ def composite(t: torch.Tensor, alpha: torch.Tensor, rgb: torch.Tensor, owner: to
     return blend(rgb, order, weight, acc, background), acc, per_object, depth
 
 
-def _pose_of(rot: torch.Tensor, trans: torch.Tensor, scene: torch.Tensor, i: int):
-    """Object ``i``'s rotation (R, 3, 3) and translation (R, 3) in each ray's scene, from
-    (B, N, 3, 3) and (B, N, 3)."""
-    return rot[:, i].index_select(0, scene), trans[:, i].index_select(0, scene)
+def _pose_of(rot: torch.Tensor, trans: torch.Tensor, scene: torch.Tensor, objects: list[int]):
+    """Rotations (len(objects) * R, 3, 3) and translations (len(objects) * R, 3) of ``objects``
+    in each ray's scene ``scene`` (R,), object after object, from (B, N, 3, 3) and (B, N, 3)."""
+    return (rot[:, objects].index_select(0, scene).transpose(0, 1).reshape(-1, 3, 3),
+            trans[:, objects].index_select(0, scene).transpose(0, 1).reshape(-1, 3))
 
 
 def _to_object(vectors: torch.Tensor, rot: torch.Tensor) -> torch.Tensor:
@@ -208,8 +209,7 @@ def trace_rays(models: list[KiloOSF], poses, origins: torch.Tensor, dirs: torch.
     stack = scene_models(models)
     # Every (ray, object) pair, object after object, in the object's frame.
     obj = torch.arange(n_obj).repeat_interleave(n_rays)
-    r_all = rot.index_select(0, scene).transpose(0, 1).reshape(-1, 3, 3)        # (N * R, 3, 3)
-    tr_all = trans.index_select(0, scene).transpose(0, 1).reshape(-1, 3)
+    r_all, tr_all = _pose_of(rot, trans, scene, list(range(n_obj)))            # (N * R, ...)
     o_all = _to_object(origins.repeat(n_obj, 1) - tr_all, r_all)
     d_all = _to_object(dirs.repeat(n_obj, 1), r_all)
     t_hit = first_hit(stack, o_all, d_all, obj)
@@ -264,8 +264,7 @@ def _shadow(stack: SceneModels, i, rot, trans, scene, points, light, settings) -
         reach = to_light.norm(dim=-1)
     to_light = to_light / to_light.norm(dim=-1, keepdim=True)
     others = [j for j in range(len(stack.models)) if j != i]
-    r = rot[:, others].index_select(0, scene).transpose(0, 1).reshape(-1, 3, 3)
-    tr = trans[:, others].index_select(0, scene).transpose(0, 1).reshape(-1, 3)
+    r, tr = _pose_of(rot, trans, scene, others)
     n = points.shape[0]
     t = first_hit(stack, _to_object(points.repeat(len(others), 1) - tr, r),
                   _to_object(to_light.repeat(len(others), 1), r),
@@ -349,7 +348,7 @@ def _traced_chunks(models: list[KiloOSF], poses: np.ndarray, cameras: list[Camer
         scene = near // (v * h * w) + b0
         meets = torch.zeros(o.shape[0], dtype=torch.bool)
         for i, model in enumerate(models):
-            r, tr = _pose_of(rot, trans, scene, i)
+            r, tr = _pose_of(rot, trans, scene, [i])
             _, _, hit = ray_box(_to_object(o - tr, r), _to_object(d, r), model.grid_min,
                                 model.grid_max)
             meets |= hit

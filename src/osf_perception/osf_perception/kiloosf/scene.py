@@ -10,12 +10,18 @@ networks. A stack is kept while the models' parameters and grids are the same te
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import replace
 
 import torch
 import torch.nn.functional as F
 
-from osf_perception.kiloosf.encoding import frequency_encoding
-from osf_perception.kiloosf.model import SOLID, GridLookup, KiloOSF
+from osf_perception.kiloosf.model import (
+    SOLID,
+    GridLookup,
+    KiloOSF,
+    colour_networks,
+    position_networks,
+)
 from osf_perception.kiloosf.tiny_mlps import Blocks, grouped_linear
 
 LAYERS = ("layer1", "layer2", "density_feature", "colour_hidden", "colour_out")
@@ -39,12 +45,9 @@ class StackedLookup:
 
     def __call__(self, points: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
         """Values at points (R, S, 3) whose rows belong to objects ``obj`` (R,)."""
-        def per_row(v: torch.Tensor) -> torch.Tensor:
-            return v.index_select(0, obj)[:, None]
-        ijk = torch.floor((points - per_row(self.origin)) / per_row(self.size)[..., None])
-        ijk = torch.minimum(ijk.add_(1).clamp_(min=0), per_row(self.top)).nan_to_num_(0.0)
-        flat = (ijk * per_row(self.strides)).sum(-1) + per_row(self.offset)
-        return self.values.index_select(0, flat.long().reshape(-1)).reshape(points.shape[:-1])
+        size = self.size.index_select(0, obj)[:, None, None]
+        ijk = torch.floor((points - self.origin.index_select(0, obj)[:, None]) / size).add_(1)
+        return self._read(ijk, obj)
 
     def along(self, origins: torch.Tensor, dirs: torch.Tensor, t: torch.Tensor,
               obj: torch.Tensor) -> torch.Tensor:
@@ -52,11 +55,16 @@ class StackedLookup:
         rays moved into grid units once, so each sample costs a multiply-add (a march's many)."""
         size = self.size.index_select(0, obj)[:, None]
         start = (origins - self.origin.index_select(0, obj)) / size + 1
-        ijk = torch.floor(torch.addcmul(start[:, None], (dirs / size)[:, None], t[..., None]))
+        return self._read(torch.floor(torch.addcmul(start[:, None], (dirs / size)[:, None],
+                                                    t[..., None])), obj)
+
+    def _read(self, ijk: torch.Tensor, obj: torch.Tensor) -> torch.Tensor:
+        """Values at bordered-grid cells ijk (R, S, 3), clamped into the stored grid (its
+        border: outside), NaN read as the border."""
         ijk = torch.minimum(ijk.clamp_(min=0), self.top.index_select(0, obj)[:, None])
         flat = torch.baddbmm(self.offset.index_select(0, obj)[:, None, None], ijk.nan_to_num_(0.0),
                              self.strides.index_select(0, obj)[..., None])
-        return self.values.index_select(0, flat.long().reshape(-1)).reshape(t.shape)
+        return self.values.index_select(0, flat.long().reshape(-1)).reshape(ijk.shape[:-1])
 
 
 def _shape(model: KiloOSF) -> tuple:
@@ -77,7 +85,8 @@ class SceneModels:
                              f"(frequencies, widths); these have {sorted(shapes)} "
                              f"({', '.join(m.name for m in models)})")
         self.models = list(models)
-        self.config = models[0].config
+        # The networks' shape, and the largest block, apply to all of them.
+        self.config = replace(models[0].config, block=max(m.config.block for m in models))
         self.grid_min = torch.stack([m.grid_min for m in models])
         self.grid_max = torch.stack([m.grid_max for m in models])
         self.cell_size = torch.tensor([m.cell_size for m in models])
@@ -93,7 +102,6 @@ class SceneModels:
                 first, torch.tensor([m.lookup("owners").values.numel() for m in models])),
             self.owners.values)
         self.networks = sum(counts)
-        self.block = max(m.config.block for m in models)
         self.centre = (self.grid_min + self.grid_max) / 2
         self.half_extent = torch.tensor([m._half_extent for m in models])
         self.solid = torch.tensor([m.config.solid_density / m.voxel_size for m in models])
@@ -119,12 +127,8 @@ class SceneModels:
         have = torch.nonzero(net >= 0).squeeze(1)
         if have.numel() == 0:
             return density, feature, net
-        blocks = Blocks(net.index_select(0, have), self.networks, self.block)
-        h = blocks.pack(frequency_encoding(x.reshape(-1, 3).index_select(0, have),
-                                           self.config.position_frequencies))
-        h = F.relu(self._layer("layer1", h, blocks))
-        h = F.relu(self._layer("layer2", h, blocks))
-        out = blocks.unpack(self._layer("density_feature", h, blocks))
+        out = position_networks(self._layer, x.reshape(-1, 3).index_select(0, have),
+                                net.index_select(0, have), self.networks, self.config)
         voxel = self.voxel_size.index_select(0, obj).repeat_interleave(s).index_select(0, have)
         density.index_put_((have,), F.softplus(out[:, 0] - 1.0) / voxel)
         feature.index_put_((have,), out[:, 1:])
@@ -134,15 +138,8 @@ class SceneModels:
                            directions: torch.Tensor) -> torch.Tensor:
         """RGB (N, 3) of samples with ``geometry``'s features and owners, from
         ``KiloOSF.encode_directions``' encoding of their directions."""
-        rgb = torch.full((feature.shape[0], 3), 0.5)
-        have = torch.nonzero(owner >= 0).squeeze(1)
-        if have.numel() == 0:
-            return rgb
-        blocks = Blocks(owner.index_select(0, have), self.networks, self.block)
-        enc = torch.cat([feature.index_select(0, have), directions.index_select(0, have)], -1)
-        c = F.relu(self._layer("colour_hidden", blocks.pack(enc), blocks))
-        return rgb.index_put_((have,), torch.sigmoid(blocks.unpack(
-            self._layer("colour_out", c, blocks))))
+        return colour_networks(self._layer, feature, owner, directions, self.networks,
+                               self.config)
 
 
 def scene_models(models: list[KiloOSF]) -> SceneModels:
