@@ -8,20 +8,12 @@ from scipy.spatial.transform import Rotation
 from osf_bringup.trials import SHORT_PUSH_ACTIONS, run_trial, sample_task, short_push_task
 from osf_planner.mppi import MPPI, MPPIConfig, correlated_noise, samples_for
 from osf_planner.propnet.dataset import Windows
-from osf_planner.propnet.graph import (
-    box_orientation,
-    clearance,
-    edges,
-    footprints,
-    node_features,
-    pusher_box,
-)
+from osf_planner.propnet.graph import edges, node_features, pusher_box
 from osf_planner.propnet.model import DynamicsConfig, DynamicsFileError, PropNetDynamics
 from osf_planner.propnet.rotations import (
     from_heading_motion,
     heading_motion,
     quat_multiply,
-    quat_rotate,
     quat_to_rotvec,
     rotvec_to_quat,
     yaw_of,
@@ -75,37 +67,6 @@ def test_rotations_match_scipy():
     assert np.allclose(quat_to_rotvec(torch.tensor(q)).numpy(), Rotation.from_quat(q).as_rotvec(),
                        atol=1e-6)
     assert torch.allclose(quat_to_rotvec(rotvec_to_quat(torch.zeros(2, 3))), torch.zeros(2, 3))
-    assert np.allclose(quat_rotate(torch.tensor(a.as_quat()), torch.tensor(v)).numpy(),
-                       a.apply(v), atol=1e-6)
-
-
-def test_footprints_are_the_true_outlines_and_their_clearance_the_gap():
-    # A 10 x 6 cm box at the origin facing x, one upside down and turned 90 degrees at x = 0.2
-    # whose box is off its origin (x in [-0.01, 0.03]), and the pusher 7 cm above the first
-    # box's face about to move 6 cm towards it.
-    poses, pusher, lo, hi = scene([[0.0, 0.0], [0.2, 0.0]], [0.0, 0.1])
-    poses[0, 1, 3:] = torch.tensor(Rotation.from_euler("xz", [np.pi, np.pi / 2]).as_quat())
-    lo, hi = lo.clone(), hi.clone()
-    lo[0, 1], hi[0, 1] = torch.tensor([-0.01, -0.01, 0.0]), torch.tensor([0.03, 0.01, 0.1])
-    heading = yaw_of(box_orientation(poses[..., 3:]))
-    fp = footprints(poses, pusher, torch.tensor([[0.0, -0.06]]), lo, hi, heading, 0.01)[0]
-    # the flipped box's outline: 4 x 2 cm, its centre 1 cm from its origin along its heading
-    shadow = Rotation.from_quat(poses[0, 1, 3:].numpy()).apply([0.01, 0.0, 0.0])
-    assert torch.allclose(fp[1, :2], torch.tensor([0.2 + shadow[0], shadow[1]],
-                                                  dtype=torch.float32), atol=1e-6)
-    assert torch.allclose(fp[1, 4:6], torch.tensor([0.02, 0.01]), atol=1e-6)
-    assert torch.allclose(fp[2], torch.tensor([0.0, 0.1, 1, 0, 0.01, 0.01, 0.0, -0.06]))
-
-    def gap(i, j, moved=False):
-        return float(clearance(fp[[i]], fp[[j]], moved)[0])
-
-    # box to box: 0.2 - 0.05 - 0.01 (the flipped box's half width) apart along x
-    assert gap(0, 1) == pytest.approx(0.14, abs=1e-6) and gap(1, 0) == pytest.approx(0.14)
-    # the pusher 0.1 - 0.03 - 0.01 from the face, and 1 cm into the box after its action
-    assert gap(0, 2) == pytest.approx(0.06, abs=1e-6)
-    assert gap(0, 2, moved=True) == pytest.approx(0.0, abs=1e-6)
-    fp[2, 7] = -0.08
-    assert gap(2, 0, moved=True) == pytest.approx(-0.02, abs=1e-6)
 
 
 def test_turning_a_window_turns_poses_pusher_and_actions_alike():
@@ -259,21 +220,6 @@ def test_model_files_round_trip_and_refuse_damage(tmp_path):
         PropNetDynamics.load(path)
     with pytest.raises(DynamicsFileError, match="does not exist"):
         PropNetDynamics.load(tmp_path / "missing.pt")
-
-
-def test_a_model_file_from_before_the_clearance_inputs_loads_without_them(tmp_path):
-    old = PropNetDynamics(DynamicsConfig(hidden=16, clearance=False))
-    path = tmp_path / "old.pt"
-    old.save(path)
-    doc = torch.load(path, weights_only=True)
-    del doc["config"]["clearance"]
-    torch.save(doc, path)
-    again = PropNetDynamics.load(path)
-    assert not again.config.clearance
-    poses, pusher, lo, hi = scene([[0.0, 0.0]], [-0.06, 0.0])
-    a = torch.tensor([[0.2, 0.0]])
-    assert torch.equal(old.step(poses, pusher, a, lo, hi)[0], again.step(poses, pusher, a,
-                                                                         lo, hi)[0])
 
 
 def test_noise_has_the_configured_variance_and_correlation():

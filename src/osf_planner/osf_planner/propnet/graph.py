@@ -15,11 +15,10 @@ import math
 
 import torch
 
-from osf_planner.propnet.rotations import quat_multiply, quat_rotate, to_heading, yaw_of
+from osf_planner.propnet.rotations import quat_multiply, yaw_of
 
 EDGE_MARGIN = 0.03            # appendix section 4: epsilon
 NODE_FEATURES = 16            # position 3, quaternion 4, action 2, is-pusher 1, bbox 3 + 3
-FOOTPRINT = 8                 # centre 2, heading axis 2, half sides 2, the action's shift 2
 
 
 def pusher_box(radius: float, height: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -85,52 +84,3 @@ def edges(features: torch.Tensor, margin: float = EDGE_MARGIN) -> torch.Tensor:
     reach = (size[:, :, None] + size[:, None]) / 2 + margin
     eye = torch.eye(features.shape[1], dtype=torch.bool)
     return (dist < reach) & ~eye
-
-
-def footprints(poses: torch.Tensor, pusher: torch.Tensor, shift: torch.Tensor,
-               bbox_min: torch.Tensor, bbox_max: torch.Tensor, heading: torch.Tensor,
-               pusher_radius: float) -> torch.Tensor:
-    """(B, N + 1, 8) each node's footprint: the smallest rectangle, aligned with the node's
-    heading, that holds the shadow of its box (turned by its true orientation, so a box lying
-    on its side or upside down casts its real outline), and how far the action moves it (the
-    pusher's ``shift`` (B, 2); objects' 0). The network sees a body only through its box;
-    where a push starts and stops touching is the rectangles' clearance, which is hard to
-    learn from centres, headings and box sides alone and where the rollout error lies
-    (benchmarks/README, nineteenth session).
-
-    poses (B, N, 7) true poses, pusher (B, 3), bbox_* (B, N, 3), heading (B, N) the yaw the
-    network sees (``box_orientation``'s)."""
-    b, n = poses.shape[:2]
-    pick = torch.tensor([[(k >> d) & 1 for d in range(3)] for k in range(8)], dtype=torch.bool)
-    corners = torch.where(pick, bbox_max[:, :, None], bbox_min[:, :, None])      # (B, N, 8, 3)
-    shadow = quat_rotate(poses[:, :, None, 3:].expand(b, n, 8, 4), corners)[..., :2]
-    local = to_heading(shadow, heading[..., None])
-    lo, hi = local.amin(2), local.amax(2)
-    centre = poses[..., :2] + to_heading((lo + hi) / 2, -heading)
-    axis = torch.stack([torch.cos(heading), torch.sin(heading)], -1)
-    objects = torch.cat([centre, axis, (hi - lo) / 2, torch.zeros(b, n, 2)], -1)
-    tool = torch.cat([pusher[:, :2], torch.tensor([1.0, 0.0]).expand(b, 2),
-                      torch.full((b, 2), pusher_radius), shift], -1)
-    return torch.cat([objects, tool[:, None]], 1)
-
-
-def _extent(rect: torch.Tensor, normals: torch.Tensor) -> torch.Tensor:
-    """(E, K) the half width of each rectangle (E, 8) along each of its K normals (E, K, 2)."""
-    u = rect[:, None, 2:4]
-    v = torch.stack([-u[..., 1], u[..., 0]], -1)
-    return (rect[:, None, 4:5] * (normals * u).sum(-1, keepdim=True).abs()
-            + rect[:, None, 5:6] * (normals * v).sum(-1, keepdim=True).abs())[..., 0]
-
-
-def clearance(a: torch.Tensor, b: torch.Tensor, moved: bool = False) -> torch.Tensor:
-    """(E,) the gap between footprints a and b (E, 8) along the axis that separates them best
-    (the separating-axis test): > 0 apart by at least that much, < 0 overlapping that deep;
-    ``moved``: after each has moved by its shift."""
-    ua, ub = a[:, 2:4], b[:, 2:4]
-    normals = torch.stack([ua, torch.stack([-ua[:, 1], ua[:, 0]], -1),
-                           ub, torch.stack([-ub[:, 1], ub[:, 0]], -1)], 1)     # (E, 4, 2)
-    apart = b[:, :2] - a[:, :2]
-    if moved:
-        apart = apart + b[:, 6:8] - a[:, 6:8]
-    distance = (apart[:, None] * normals).sum(-1).abs()
-    return (distance - _extent(a, normals) - _extent(b, normals)).amax(1)

@@ -13,8 +13,7 @@ too few examples of. An object that no path of edges
 (at most as long as the propagation steps) joins to the pusher is left where it is: only the
 pusher brings motion, and the edge rule is what says two bodies may touch within one action
 (else the network's small output noise would drift every object at rest, most of them at any
-time). Each edge is also told the clearance of its two bodies' footprints now and after the
-pusher's action (ours, ``clearance``; the graph module's ``footprints``). The pusher is moved by its
+time). The pusher is moved by its
 action integrated over the action duration (kept in the workspace), never by the network.
 Normalisation statistics of the inputs and motions are buffers, saved with the weights.
 """
@@ -29,14 +28,7 @@ from torch import nn
 
 from osf_common.model_files import read_model_file, write_model_file
 from osf_planner.propnet.encoder import EdgeEncoder, NodeEncoder
-from osf_planner.propnet.graph import (
-    NODE_FEATURES,
-    clearance,
-    edges,
-    footprints,
-    node_features,
-    pusher_box,
-)
+from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pusher_box
 from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
 from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
 from osf_planner.propnet.rotations import (
@@ -52,7 +44,6 @@ OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of 
 ACTION_SCALE = 0.3   # m/s: the action bound
 EDGE_GEOMETRY = 8    # offset in the table frame (3) and in the receiver's heading frame (3),
                      # the pusher's action in the receiver's heading frame (2)
-CLEARANCES = 2       # the footprints' gap now and after the action, in OFFSET_SCALE
 
 
 def model_path(cache: Path, preset: str) -> Path:
@@ -74,8 +65,6 @@ class DynamicsConfig:
     pusher_height: float = 0.10
     workspace: tuple[float, float, float, float] = (-0.4, 0.4, -0.4, 0.4)
     skip_unreached: bool = True         # scenes where the pusher reaches nothing skip the net
-    clearance: bool = True              # ours: edges told their footprints' gaps; False the
-                                        # appendix's inputs (model files before it load so)
 
 
 class PropNetDynamics(nn.Module):
@@ -83,8 +72,7 @@ class PropNetDynamics(nn.Module):
         super().__init__()
         self.config = c = config or DynamicsConfig()
         self.node_encoder = NodeEncoder(NODE_FEATURES, c.hidden)
-        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden,
-                                        EDGE_GEOMETRY + CLEARANCES * c.clearance)
+        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden, EDGE_GEOMETRY)
         self.edge_propagator = EdgePropagator(c.hidden)
         self.node_propagator = NodePropagator(c.hidden)
         self.predictor = NodePredictor(c.hidden, MOTION_DIMS)
@@ -108,21 +96,13 @@ class PropNetDynamics(nn.Module):
         feats = node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
         return feats, edges(feats, self.config.edge_margin)
 
-    def footprints(self, poses, pusher, action, bbox_min, bbox_max, feats) -> torch.Tensor:
-        """(B, N + 1, 8) the nodes' footprints (graph.footprints) in the headings of ``feats``."""
-        shift = self.move_pusher(pusher, action)[:, :2] - pusher[:, :2]
-        return footprints(poses, pusher, shift, bbox_min, bbox_max,
-                          yaw_of(feats[:, :-1, 3:7]), self.config.pusher_radius)
-
     def motion(self, feats: torch.Tensor, adj: torch.Tensor,
-               keep: torch.Tensor | None = None, footprint: torch.Tensor | None = None
-               ) -> torch.Tensor:
+               keep: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, 6) normalised motion of every object over one action in its heading frame,
         from the node features (B, N + 1, 16) and the adjacency (B, N + 1, N + 1). ``keep``
         (B, N + 1): the nodes to compute, a union of connected components (effects travel
         only along edges, so their motions are the same as from the whole graph); the others'
-        motions are zero. ``footprint`` (B, N + 1, 8): the nodes' footprints, which a model
-        with ``clearance`` needs."""
+        motions are zero."""
         b, m, _ = feats.shape
         if keep is None:
             keep = torch.ones(b, m, dtype=torch.bool)
@@ -136,14 +116,8 @@ class PropNetDynamics(nn.Module):
         offsets = (positions.index_select(0, receivers)
                    - positions.index_select(0, senders)) / OFFSET_SCALE
         action = feats[..., 7:9].reshape(b * m, 2).index_select(0, receivers) / ACTION_SCALE
-        geometry = [offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
-                    to_heading(action, heading)]
-        if self.config.clearance:
-            rect = footprint.reshape(b * m, -1)
-            a, c = rect.index_select(0, receivers), rect.index_select(0, senders)
-            geometry += [torch.stack([clearance(a, c), clearance(a, c, moved=True)], -1)
-                         / OFFSET_SCALE]
-        geometry = torch.cat(geometry, -1)
+        geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
+                              to_heading(action, heading)], -1)
         receivers, senders = compact[receivers], compact[senders]
         x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1).index_select(0, nodes)
         node_code = self.node_encoder(x)
@@ -187,11 +161,7 @@ class PropNetDynamics(nn.Module):
             active = torch.arange(poses.shape[0])
         local = torch.zeros(*poses.shape[:2], MOTION_DIMS)
         if active.numel():
-            footprint = None
-            if self.config.clearance:
-                footprint = self.footprints(poses[active], pusher[active], action[active],
-                                            bbox_min[active], bbox_max[active], feats[active])
-            motion = self.motion(feats[active], adj[active], keep, footprint)
+            motion = self.motion(feats[active], adj[active], keep)
             local = local.index_copy(0, active, motion * self.motion_std + self.motion_mean)
         heading = yaw_of(feats[:, :-1, 3:7])          # of the orientation the network saw
         real = from_heading_motion(local, heading) * moving[..., None]
@@ -227,7 +197,6 @@ class PropNetDynamics(nn.Module):
                               "train_dynamics", DynamicsFileError)
         config = doc["config"]
         config["workspace"] = tuple(config["workspace"])
-        config.setdefault("clearance", False)       # files from before the clearance inputs
         model = cls(DynamicsConfig(**config))
         model.load_state_dict(doc["state"])
         model.report = doc.get("report", {})

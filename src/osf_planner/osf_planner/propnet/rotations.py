@@ -23,13 +23,6 @@ def quat_conjugate(q: torch.Tensor) -> torch.Tensor:
     return torch.cat([-q[..., :3], q[..., 3:]], -1)
 
 
-def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Vectors v (..., 3) turned by the rotations q (..., 4)."""
-    u, w = q[..., :3], q[..., 3:]
-    t = 2 * torch.linalg.cross(u, v)
-    return v + w * t + torch.linalg.cross(u, t)
-
-
 def rotvec_to_quat(v: torch.Tensor) -> torch.Tensor:
     angle = torch.linalg.norm(v, dim=-1, keepdim=True)
     half = angle / 2
