@@ -222,6 +222,57 @@ def test_model_files_round_trip_and_refuse_damage(tmp_path):
         PropNetDynamics.load(tmp_path / "missing.pt")
 
 
+def test_invariant_inputs_move_every_object_alike_wherever_the_scene_lies_and_faces():
+    # The same scene turned by 0.7 rad and moved on the table: an invariant model (untrained
+    # weights: nothing learned) predicts the same motions, turned and moved with it.
+    gen = torch.Generator().manual_seed(0)
+    b, n = 64, 3
+    poses = torch.zeros(b, n, 7)
+    poses[..., :2] = torch.rand(b, n, 2, generator=gen) * 0.1 - 0.05
+    poses[..., 2] = 0.05
+    yaw = torch.rand(b, n, generator=gen) * 2 * np.pi
+    poses[..., 5], poses[..., 6] = torch.sin(yaw / 2), torch.cos(yaw / 2)
+    pusher = torch.zeros(b, 3)
+    pusher[:, :2] = torch.rand(b, 2, generator=gen) * 0.1 - 0.05
+    hi = torch.rand(b, n, 3, generator=gen) * 0.03 + 0.02
+    action = torch.rand(b, 2, generator=gen) * 0.6 - 0.3
+    turn = torch.tensor(Rotation.from_euler("z", 0.7).as_matrix()[:2, :2], dtype=torch.float32)
+    shift = torch.tensor([0.05, -0.02])
+    moved = poses.clone()
+    moved[..., :2] = poses[..., :2] @ turn.T + shift
+    moved[..., 3:] = quat_multiply(torch.tensor(Rotation.from_euler("z", 0.7).as_quat(),
+                                                dtype=torch.float32).expand(b, n, 4),
+                                   poses[..., 3:])
+    pusher_moved = torch.cat([pusher[:, :2] @ turn.T + shift, pusher[:, 2:]], 1)
+    for invariant, inputs in ((True, 14), (False, 16)):
+        torch.manual_seed(1)
+        model = PropNetDynamics(DynamicsConfig(invariant=invariant, skip_unreached=False))
+        model.set_normalisation(torch.rand(inputs), torch.rand(inputs) + 0.5, torch.zeros(6),
+                                torch.full((6,), 0.01))
+        with torch.no_grad():
+            before = model.step(poses, pusher, action, -hi, hi)[0]
+            after = model.step(moved, pusher_moved, action @ turn.T, -hi, hi)[0]
+        gap = float((before[..., :2] @ turn.T + shift - after[..., :2]).abs().max())
+        motion = float((before[..., :2] - poses[..., :2]).abs().max())
+        assert motion > 1e-4
+        assert (gap < 1e-6) if invariant else (gap > 0.1 * motion)
+
+
+def test_a_model_file_from_before_the_invariant_inputs_loads_with_the_table_frames(tmp_path):
+    path = tmp_path / "old.pt"
+    old = PropNetDynamics(DynamicsConfig(hidden=16))
+    old.save(path)
+    doc = torch.load(path, weights_only=True)
+    del doc["config"]["invariant"]
+    torch.save(doc, path)
+    again = PropNetDynamics.load(path)
+    assert not again.config.invariant
+    poses, pusher, lo, hi = scene([[0.0, 0.0]], [-0.06, 0.0])
+    a = torch.tensor([[0.2, 0.0]])
+    assert torch.equal(old.step(poses, pusher, a, lo, hi)[0],
+                       again.step(poses, pusher, a, lo, hi)[0])
+
+
 def test_noise_has_the_configured_variance_and_correlation():
     g = torch.Generator().manual_seed(0)
     noise = correlated_noise(4000, 30, 2, 0.04, 0.5, g)

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from osf_common.shards import read_dataset
-from osf_planner.propnet.graph import node_features, pusher_box
+from osf_planner.propnet.graph import node_features, node_inputs, pusher_box
 from osf_planner.propnet.rotations import (
     heading_motion,
     quat_multiply,
@@ -112,9 +112,11 @@ def split(trajectories: Trajectories, validation: float, seed: int
     return trajectories.take(np.sort(order[n_val:])), trajectories.take(np.sort(order[:n_val]))
 
 
-def normalisation(train: Trajectories, pusher_radius: float, pusher_height: float):
-    """(input_mean, input_std, motion_mean, motion_std) over every training state and action;
-    the motions in each object's heading frame, as the model predicts them."""
+def normalisation(train: Trajectories, pusher_radius: float, pusher_height: float,
+                  invariant: bool = False):
+    """(input_mean, input_std, motion_mean, motion_std) over every training state and action
+    (the inputs as ``node_inputs(.., invariant)`` gives them); the motions in each object's
+    heading frame, as the model predicts them."""
     poses = torch.as_tensor(train.poses[:, :-1], dtype=torch.float32)
     j, t, n, _ = poses.shape
     flat = poses.reshape(j * t, n, 7)
@@ -123,10 +125,11 @@ def normalisation(train: Trajectories, pusher_radius: float, pusher_height: floa
         torch.as_tensor(train.actions, dtype=torch.float32).reshape(j * t, 2),
         torch.as_tensor(train.bbox_min, dtype=torch.float32).repeat_interleave(t, 0),
         torch.as_tensor(train.bbox_max, dtype=torch.float32).repeat_interleave(t, 0),
-        pusher_box(pusher_radius, pusher_height))
+        pusher_box(pusher_radius, pusher_height), invariant)
     after = torch.as_tensor(train.poses[:, 1:], dtype=torch.float32).reshape(j * t, n, 7)
     motion = heading_motion(torch.cat([after[..., :3] - flat[..., :3],
                                        rotation_between(after[..., 3:], flat[..., 3:])], -1),
                             yaw_of(feats[:, :-1, 3:7])).reshape(-1, 6)
-    feats = feats.reshape(-1, 16)
+    feats = node_inputs(feats, invariant)
+    feats = feats.reshape(-1, feats.shape[-1])
     return feats.mean(0), feats.std(0), motion.mean(0), motion.std(0)

@@ -3,10 +3,12 @@
 Node input (appendix section 4): the node's pose, the pusher's action, an is-pusher flag and the
 node's bounding box (min and max, object frame); the orientation up to the box's half-turn
 symmetry about its vertical (ours, ``box_orientation``). The pusher's node has the identity
-orientation and the pusher cylinder's box. Edges join two nodes whose planar centre distance is
-below half the sum of their largest bbox sides plus 0.03 m (our reading of "the largest axis of
-the axis-aligned bounding box of both objects plus epsilon": two boxes closer than that may
-touch within one action). Everything is batched over B scenes with a fixed node count.
+orientation and the pusher cylinder's box. What the network sees of a node can leave out
+everything that turns or moves with the whole scene (ours, ``node_inputs``: ``invariant``).
+Edges join two nodes whose planar centre distance is below half the sum of their largest bbox
+sides plus 0.03 m (our reading of "the largest axis of the axis-aligned bounding box of both
+objects plus epsilon": two boxes closer than that may touch within one action). Everything is
+batched over B scenes with a fixed node count.
 """
 
 from __future__ import annotations
@@ -15,10 +17,11 @@ import math
 
 import torch
 
-from osf_planner.propnet.rotations import quat_multiply, yaw_of
+from osf_planner.propnet.rotations import quat_multiply, to_heading, yaw_of
 
 EDGE_MARGIN = 0.03            # appendix section 4: epsilon
 NODE_FEATURES = 16            # position 3, quaternion 4, action 2, is-pusher 1, bbox 3 + 3
+INVARIANT_INPUTS = 14         # height 1, tilt 4, action in the node's frame 2, is-pusher 1, bbox 6
 
 
 def pusher_box(radius: float, height: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -40,14 +43,16 @@ def _yaw_only(quat: torch.Tensor) -> torch.Tensor:
     return torch.stack([zero, zero, torch.sin(half), torch.cos(half)], -1)
 
 
-def box_orientation(quat: torch.Tensor) -> torch.Tensor:
+def box_orientation(quat: torch.Tensor, toward: torch.Tensor | None = None) -> torch.Tensor:
     """The orientation the network sees (ours). The network knows an object only by its box,
     and a box on a table rests on a face: an estimate tilted a few degrees from upright (or
     from upside down, the same box) is levelled to its heading, and of the two headings a half
-    turn apart, which leave the box as it was, the one within [-pi/2, pi/2] is kept. The
-    estimator returns a can or a bottle either way round and some degrees off upright (their
-    silhouettes match both ways); fed those raw quaternions, out of the distribution of the
-    settled training scenes, quick dynamics pushed nothing at all (benchmarks/README)."""
+    turn apart, which leave the box as it was, the one within [-pi/2, pi/2] is kept (given
+    ``toward`` (..., 2), the planar offset from the box to the pusher: the one that has the
+    pusher behind it, at x <= 0 in its frame). The estimator returns a can or a bottle either
+    way round and some degrees off upright (their silhouettes match both ways); fed those raw
+    quaternions, out of the distribution of the settled training scenes, quick dynamics pushed
+    nothing at all (benchmarks/README)."""
     x, y = quat[..., 0], quat[..., 1]
     up = 1 - 2 * (x * x + y * y)                      # the box's own z axis, upward part
     flipped = quat_multiply(quat, torch.tensor([1.0, 0.0, 0.0, 0.0]).expand_as(quat))
@@ -55,19 +60,29 @@ def box_orientation(quat: torch.Tensor) -> torch.Tensor:
     quat = torch.where((up > level)[..., None], _yaw_only(quat),
                        torch.where((up < -level)[..., None], _yaw_only(flipped), quat))
     turned = quat_multiply(quat, torch.tensor([0.0, 0.0, 1.0, 0.0]).expand_as(quat))
-    return canonical(torch.where(yaw_of(quat).abs()[..., None] > math.pi / 2, turned, quat))
+    yaw = yaw_of(quat)
+    if toward is None:
+        turn = yaw.abs() > math.pi / 2
+    else:
+        turn = torch.cos(yaw) * toward[..., 0] + torch.sin(yaw) * toward[..., 1] > 0
+    return canonical(torch.where(turn[..., None], turned, quat))
 
 
 def node_features(poses: torch.Tensor, pusher: torch.Tensor, action: torch.Tensor,
                   bbox_min: torch.Tensor, bbox_max: torch.Tensor,
-                  pusher_bbox: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-    """(B, N + 1, 16) features; objects first, the pusher last.
+                  pusher_bbox: tuple[torch.Tensor, torch.Tensor],
+                  facing_pusher: bool = False) -> torch.Tensor:
+    """(B, N + 1, 16) features; objects first, the pusher last. ``facing_pusher``: of a box's
+    two headings a half turn apart, the one with the pusher behind it (``box_orientation``'s
+    ``toward``), a choice that turns with the scene as the heading within [-pi/2, pi/2] does
+    not (what ``node_inputs(.., invariant)`` needs).
 
     poses (B, N, 7), pusher (B, 3) tip position, action (B, 2) velocity, bbox_* (B, N, 3)."""
     b, n = poses.shape[:2]
     identity = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(b, 1, 4)
+    toward = pusher[:, None, :2] - poses[..., :2] if facing_pusher else None
     pose = torch.cat([torch.cat([poses[..., :3], pusher[:, None]], 1),
-                      torch.cat([box_orientation(poses[..., 3:]), identity], 1)], -1)
+                      torch.cat([box_orientation(poses[..., 3:], toward), identity], 1)], -1)
     act = action[:, None].expand(b, n + 1, 2)
     flag = torch.zeros(b, n + 1, 1)
     flag[:, n] = 1.0
@@ -84,3 +99,28 @@ def edges(features: torch.Tensor, margin: float = EDGE_MARGIN) -> torch.Tensor:
     reach = (size[:, :, None] + size[:, None]) / 2 + margin
     eye = torch.eye(features.shape[1], dtype=torch.bool)
     return (dist < reach) & ~eye
+
+
+def headings(feats: torch.Tensor) -> torch.Tensor:
+    """(B, M) the yaw of each node's frame: an object's heading (of ``box_orientation``), the
+    pusher's that of its action (it has none of its own)."""
+    action = feats[:, -1, 7:9]
+    return torch.cat([yaw_of(feats[:, :-1, 3:7]), torch.atan2(action[:, 1], action[:, 0])[:, None]],
+                     1)
+
+
+def node_inputs(feats: torch.Tensor, invariant: bool) -> torch.Tensor:
+    """What the node encoder sees of the features (B, M, 16): all of them, or (``invariant``,
+    ours) only what stays the same when the whole scene is turned and moved on the table (B,
+    M, 14): the height, the tilt left when the heading is taken out of the orientation, the
+    action in the node's frame (``headings``), the flag and the box. Turned training scenes
+    teach a network that only approximately; these inputs make it exact, and absolute
+    positions, which turning does not vary in radius, are no longer seen."""
+    if not invariant:
+        return feats
+    yaw = yaw_of(feats[..., 3:7])
+    zero = torch.zeros_like(yaw)
+    untwist = torch.stack([zero, zero, torch.sin(-yaw / 2), torch.cos(-yaw / 2)], -1)
+    tilt = canonical(quat_multiply(untwist, feats[..., 3:7]))
+    action = to_heading(feats[..., 7:9], headings(feats))
+    return torch.cat([feats[..., 2:3], tilt, action, feats[..., 9:16]], -1)

@@ -28,7 +28,15 @@ from torch import nn
 
 from osf_common.model_files import read_model_file, write_model_file
 from osf_planner.propnet.encoder import EdgeEncoder, NodeEncoder
-from osf_planner.propnet.graph import NODE_FEATURES, edges, node_features, pusher_box
+from osf_planner.propnet.graph import (
+    INVARIANT_INPUTS,
+    NODE_FEATURES,
+    edges,
+    headings,
+    node_features,
+    node_inputs,
+    pusher_box,
+)
 from osf_planner.propnet.predictor import MOTION_DIMS, NodePredictor
 from osf_planner.propnet.propagator import EdgePropagator, NodePropagator
 from osf_planner.propnet.rotations import (
@@ -44,6 +52,8 @@ OFFSET_SCALE = 0.1   # metres: edge offsets enter the edge encoder in tenths of 
 ACTION_SCALE = 0.3   # m/s: the action bound
 EDGE_GEOMETRY = 8    # offset in the table frame (3) and in the receiver's heading frame (3),
                      # the pusher's action in the receiver's heading frame (2)
+INVARIANT_GEOMETRY = 7  # the offset in the receiver's frame (3), the sender's heading in it
+                        # (cos, sin), the pusher's action in it (2)
 
 
 def model_path(cache: Path, preset: str) -> Path:
@@ -65,19 +75,23 @@ class DynamicsConfig:
     pusher_height: float = 0.10
     workspace: tuple[float, float, float, float] = (-0.4, 0.4, -0.4, 0.4)
     skip_unreached: bool = True         # scenes where the pusher reaches nothing skip the net
+    invariant: bool = False             # ours: the network sees nothing of where the scene
+                                        # lies or faces on the table (graph.node_inputs)
 
 
 class PropNetDynamics(nn.Module):
     def __init__(self, config: DynamicsConfig | None = None):
         super().__init__()
         self.config = c = config or DynamicsConfig()
-        self.node_encoder = NodeEncoder(NODE_FEATURES, c.hidden)
-        self.edge_encoder = EdgeEncoder(NODE_FEATURES, c.hidden, EDGE_GEOMETRY)
+        inputs = INVARIANT_INPUTS if c.invariant else NODE_FEATURES
+        self.node_encoder = NodeEncoder(inputs, c.hidden)
+        self.edge_encoder = EdgeEncoder(inputs, c.hidden,
+                                        INVARIANT_GEOMETRY if c.invariant else EDGE_GEOMETRY)
         self.edge_propagator = EdgePropagator(c.hidden)
         self.node_propagator = NodePropagator(c.hidden)
         self.predictor = NodePredictor(c.hidden, MOTION_DIMS)
-        self.register_buffer("input_mean", torch.zeros(NODE_FEATURES))
-        self.register_buffer("input_std", torch.ones(NODE_FEATURES))
+        self.register_buffer("input_mean", torch.zeros(inputs))
+        self.register_buffer("input_std", torch.ones(inputs))
         self.register_buffer("motion_mean", torch.zeros(MOTION_DIMS))
         self.register_buffer("motion_std", torch.ones(MOTION_DIMS))
         self._pusher_box = pusher_box(c.pusher_radius, c.pusher_height)
@@ -93,7 +107,8 @@ class PropNetDynamics(nn.Module):
               ) -> tuple[torch.Tensor, torch.Tensor]:
         """The scene graph of one step: node features (B, N + 1, 16), adjacency (B, N + 1,
         N + 1)."""
-        feats = node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box)
+        feats = node_features(poses, pusher, action, bbox_min, bbox_max, self._pusher_box,
+                              self.config.invariant)
         return feats, edges(feats, self.config.edge_margin)
 
     def motion(self, feats: torch.Tensor, adj: torch.Tensor,
@@ -112,14 +127,23 @@ class PropNetDynamics(nn.Module):
         bi, ri, si = torch.nonzero(adj & keep[:, :, None], as_tuple=True)
         receivers, senders = bi * m + ri, bi * m + si
         positions = feats[..., :3].reshape(b * m, 3)
-        heading = yaw_of(feats[..., 3:7]).reshape(b * m).index_select(0, receivers)
         offsets = (positions.index_select(0, receivers)
                    - positions.index_select(0, senders)) / OFFSET_SCALE
         action = feats[..., 7:9].reshape(b * m, 2).index_select(0, receivers) / ACTION_SCALE
-        geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
-                              to_heading(action, heading)], -1)
+        if self.config.invariant:
+            frame = headings(feats).reshape(b * m)
+            heading = frame.index_select(0, receivers)
+            turn = frame.index_select(0, senders) - heading
+            geometry = torch.cat([to_heading(offsets[:, :2], heading), offsets[:, 2:],
+                                  torch.cos(turn)[:, None], torch.sin(turn)[:, None],
+                                  to_heading(action, heading)], -1)
+        else:
+            heading = yaw_of(feats[..., 3:7]).reshape(b * m).index_select(0, receivers)
+            geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
+                                  to_heading(action, heading)], -1)
         receivers, senders = compact[receivers], compact[senders]
-        x = ((feats - self.input_mean) / self.input_std).reshape(b * m, -1).index_select(0, nodes)
+        inputs = node_inputs(feats, self.config.invariant)
+        x = ((inputs - self.input_mean) / self.input_std).reshape(b * m, -1).index_select(0, nodes)
         node_code = self.node_encoder(x)
         edge_code = self.edge_encoder(x, geometry, receivers, senders)
         edge_fixed = self.edge_propagator.fixed(edge_code)
@@ -197,6 +221,7 @@ class PropNetDynamics(nn.Module):
                               "train_dynamics", DynamicsFileError)
         config = doc["config"]
         config["workspace"] = tuple(config["workspace"])
+        config.setdefault("invariant", False)       # files from before the choice
         model = cls(DynamicsConfig(**config))
         model.load_state_dict(doc["state"])
         model.report = doc.get("report", {})
