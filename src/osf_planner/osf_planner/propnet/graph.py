@@ -17,7 +17,7 @@ import math
 
 import torch
 
-from osf_planner.propnet.rotations import quat_multiply, to_heading, yaw_of
+from osf_planner.propnet.rotations import quat_conjugate, quat_multiply, to_heading, yaw_of
 
 EDGE_MARGIN = 0.03            # appendix section 4: epsilon
 NODE_FEATURES = 16            # position 3, quaternion 4, action 2, is-pusher 1, bbox 3 + 3
@@ -104,9 +104,8 @@ def edges(features: torch.Tensor, margin: float = EDGE_MARGIN) -> torch.Tensor:
 def headings(feats: torch.Tensor) -> torch.Tensor:
     """(B, M) the yaw of each node's frame: an object's heading (of ``box_orientation``), the
     pusher's that of its action (it has none of its own)."""
-    action = feats[:, -1, 7:9]
-    return torch.cat([yaw_of(feats[:, :-1, 3:7]), torch.atan2(action[:, 1], action[:, 0])[:, None]],
-                     1)
+    action = feats[:, -1:, 7:9]
+    return torch.cat([yaw_of(feats[:, :-1, 3:7]), torch.atan2(action[..., 1], action[..., 0])], 1)
 
 
 def node_inputs(feats: torch.Tensor, invariant: bool) -> torch.Tensor:
@@ -118,9 +117,7 @@ def node_inputs(feats: torch.Tensor, invariant: bool) -> torch.Tensor:
     positions, which turning does not vary in radius, are no longer seen."""
     if not invariant:
         return feats
-    yaw = yaw_of(feats[..., 3:7])
-    zero = torch.zeros_like(yaw)
-    untwist = torch.stack([zero, zero, torch.sin(-yaw / 2), torch.cos(-yaw / 2)], -1)
-    tilt = canonical(quat_multiply(untwist, feats[..., 3:7]))
+    quat = feats[..., 3:7]
+    tilt = canonical(quat_multiply(quat_conjugate(_yaw_only(quat)), quat))
     action = to_heading(feats[..., 7:9], headings(feats))
     return torch.cat([feats[..., 2:3], tilt, action, feats[..., 9:16]], -1)
