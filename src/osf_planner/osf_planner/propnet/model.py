@@ -75,8 +75,8 @@ class DynamicsConfig:
     pusher_height: float = 0.10
     workspace: tuple[float, float, float, float] = (-0.4, 0.4, -0.4, 0.4)
     skip_unreached: bool = True         # scenes where the pusher reaches nothing skip the net
-    invariant: bool = False             # ours: the network sees nothing of where the scene
-                                        # lies or faces on the table (graph.node_inputs)
+    invariant: bool = False             # ours, off: the network sees nothing of where the
+                                        # scene lies or faces on the table (graph.node_inputs)
 
 
 class PropNetDynamics(nn.Module):

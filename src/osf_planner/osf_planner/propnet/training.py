@@ -10,10 +10,8 @@ table's axis (ours, ``turn_scenes``), optionally its boxes grown at random, as t
 occupancy boxes are larger than the catalogue's (ours, ``box_growth``; off: no gain measured),
 and windows in which the pusher reaches no object are left out (ours, ``reaching``: they carry
 no gradient). The full preset's pushes are half aimed at objects (ours, ``pushes``; the
-``random_walk`` preset keeps the appendix's uniform random pushes), and its network sees
-nothing of where the scene lies or faces on the table (ours, ``DynamicsConfig.invariant``).
-Resumable: a checkpoint after every epoch. Console script: ``train_dynamics --preset
-quick|full|random_walk``.
+``random_walk`` preset keeps the appendix's uniform random pushes). Resumable: a checkpoint
+after every epoch. Console script: ``train_dynamics --preset quick|full|random_walk``.
 """
 
 from __future__ import annotations
@@ -71,9 +69,9 @@ class TrainPreset:
 # improving at epoch 30 (validation 0.60 -> 0.54 mm, benchmarks/README.md). full (ours) aims
 # half of the actions at an object, which triples the object-windows that move (6 % -> 18 %),
 # since the rollout error lies at contact; 2000 trajectories keep its training time that of
-# random_walk's 3000. Its network sees the scene only as it is relative to itself (ours,
-# DynamicsConfig.invariant): at epoch 2 the training loss 1.26 against 1.60 with the table
-# frames, on the same data (benchmarks/README.md, twenty-fifth session).
+# random_walk's 3000. An invariant network (DynamicsConfig.invariant) trained on the same data
+# learnt faster but overfitted, ending at the same test-split rollout (0.325 against 0.323 of no
+# motion; benchmarks/README.md, twenty-fifth session): off until more data pays for it.
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
@@ -81,7 +79,7 @@ PRESETS = {
     "random_walk": TrainPreset("random_walk", trajectories=3000, steps=50, epochs=40,
                                decay="cosine"),
     "full": TrainPreset("full", trajectories=2000, steps=50, epochs=40, decay="cosine",
-                        pushes=PushRecipe("aimed"), model=DynamicsConfig(invariant=True)),
+                        pushes=PushRecipe("aimed")),
 }
 
 
