@@ -156,13 +156,22 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
 
             # An observation without views is logged and dropped, and a real one is still
             # tracked after it. The ingest is stopped first so that its observations cannot
-            # push ours out of the node's queue (depth 2) while it estimates.
+            # push ours out of the node's queue (depth 2) while it estimates. A new capture
+            # has a new stamp: under its old one it could be the state last estimated.
             i.stop()
             bad.publish(Observation())
             observation.step = 1000
+            observation.header.stamp = node.get_clock().now().to_msg()
             bad.publish(observation)
             spin_until(node, lambda: getattr(latest.msgs.get("/osf/scene"), "step", 0) == 1000,
                        60.0, "the scene of observation 1000")
+            # The world sending that state again (lock-step's recovery of a lost message)
+            # gets its scene again, not a second estimate.
+            stamp = conv.time_to_seconds(observation.header.stamp)
+            observation.step = 999
+            bad.publish(observation)
+            spin_until(node, lambda: scene_stamps.count(stamp) == 2, 30.0, "the scene again")
+            assert latest.msgs["/osf/scene"].step == 1000
 
             # A detector's poses, each object 3 cm and 20 degrees off, start the next
             # estimate (the appendix's 125 x 15); one without every object is refused.
@@ -193,6 +202,8 @@ def test_bridge_through_ingest_to_estimator_publishes_the_scene(ros_context, shi
         e.stop()
         log = e.output()
     assert "observation 0: the observation holds no usable views" in log, log
+    assert "observation 999: the state of the last estimate (same stamp), its scene sent " \
+        "again" in log, log
     assert "ignoring the pose prior: it has no pose for 010_potted_meat_can" in log, log
     # The prior is taken by the first observation after it arrives, and only by that one.
     used = [step for step in scenes if f"observation {step}: estimated from the pose prior "

@@ -245,6 +245,9 @@ class Estimator(Node):
             # estimated again: that took CPU from the planner while it planned. Its scene,
             # which may be what was lost, is sent again.
             self.scene_pub.publish(self._last_scene)
+            self.get_logger().info(f"observation {msg.step}: the state of the last estimate "
+                                   "(same stamp), its scene sent again",
+                                   throttle_duration_sec=30.0)
             return
         st = self.tracker.state
         before = (st.reinitialised, st.found_narrowly, st.warm, st.from_prior)
