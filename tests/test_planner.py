@@ -24,6 +24,7 @@ from osf_planner.propnet.training import (
     final_errors,
     learning_rate,
     reaching,
+    step_loss,
 )
 from osf_planner.push_planner import CostConfig, PlanningError, PushPlanner, PushTarget, goal_cost
 from osf_sim_bridge.world import World
@@ -202,6 +203,26 @@ def test_the_full_preset_anneals_its_rate_and_the_appendix_keeps_it():
     assert {learning_rate(appendix, e) for e in range(full.epochs)} == {3e-4}
     with pytest.raises(ValueError, match="decay"):
         replace(full, decay="linear")
+
+
+def test_the_distance_loss_predicts_the_likelier_outcome_and_the_mse_the_mean():
+    """Of four objects one is pushed 1 unit, three stay: the MSE is least for a quarter unit of
+    motion given to all, the distance loss for none (the rollout error's own choice)."""
+    from dataclasses import replace
+
+    model = PropNetDynamics()               # unit motion statistics: errors in metres
+    true = torch.zeros(4, 1, 7)
+    true[..., 6] = 1.0
+    true[0, 0, 0] = 1.0
+    moves = torch.linspace(0.0, 1.0, 21)
+    pred = true[None].repeat(21, 1, 1, 1)
+    pred[..., 0] = moves[:, None, None]
+    for loss, best in (("mse", 0.25), ("distance", 0.0)):
+        values = [float(step_loss(model, p, true, loss)) for p in pred]
+        assert float(moves[int(np.argmin(values))]) == pytest.approx(best), (loss, values)
+    assert PRESETS["random_walk"].loss == "mse"
+    with pytest.raises(ValueError, match="loss"):
+        replace(PRESETS["full"], loss="l1")
 
 
 def test_model_files_round_trip_and_refuse_damage(tmp_path):

@@ -1,5 +1,6 @@
 """Training the dynamics (appendix section 4): 3-step autoregressive rollouts, the loss the sum of
-the per-step state MSE, Adam 3e-4, batch 32; validation each epoch and the best epoch kept.
+the per-step state MSE (or, ours, ``loss="distance"``: of each object's errors as distances, the
+form of the rollout error), Adam 3e-4, batch 32; validation each epoch and the best epoch kept.
 The full preset anneals the rate to 0 over its epochs (ours, ``decay``; "none" is the
 appendix's constant rate).
 
@@ -34,6 +35,8 @@ from osf_sim_bridge.scenes import PushRecipe, SceneConfig
 from osf_sim_bridge.world import WorldConfig
 
 DECAYS = ("none", "cosine")
+LOSSES = ("mse", "distance")
+DISTANCE_EPS = 1e-4     # (typical motions)^2 under each root: a finite gradient at zero error
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,8 @@ class TrainPreset:
     decay: str = "none"         # appendix: a constant rate; ours in full: "cosine" anneals
                                 # it to 0 over the epochs
     validation: float = 0.1
+    loss: str = "mse"           # appendix: the state MSE; "distance" (ours): each object's
+                                # position and rotation errors as distances, the metric's form
     turn_scenes: bool = True    # ours: each training window turned by a random yaw
     box_growth: float = 0.0     # ours, off: each box side grown by U(0, this) m at training,
                                 # as occupancy boxes are (0.015 gave no gain, benchmarks/README)
@@ -59,6 +64,8 @@ class TrainPreset:
     def __post_init__(self):
         if self.decay not in DECAYS:
             raise ValueError(f"decay must be one of {DECAYS}, not {self.decay!r}")
+        if self.loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, not {self.loss!r}")
 
 
 # quick: for tests and a first demo. The appendix's random walk touches an object in ~3% of
@@ -112,13 +119,26 @@ def reaching(model: PropNetDynamics, w: Windows) -> torch.Tensor:
     return keep
 
 
-def rollout_loss(model: PropNetDynamics, w: Windows, poses: torch.Tensor | None = None
-                 ) -> torch.Tensor:
-    """Sum over the rollout's steps of the state MSE; ``poses`` the rollout's, when made."""
+def step_loss(model: PropNetDynamics, pred: torch.Tensor, true: torch.Tensor,
+              loss: str = "mse") -> torch.Tensor:
+    """One step's loss: the mean squared state error (the appendix's), or the mean over
+    objects of their position and rotation errors as distances. Squares make the network hedge
+    between a graze and a miss, giving objects that stay put some motion; a distance is least
+    for the likelier outcome, as the rollout error (a mean distance) is."""
+    err = state_error(model, pred, true)
+    if loss == "mse":
+        return err.mean()
+    return (torch.sqrt(err[..., :3].sum(-1) + DISTANCE_EPS)
+            + torch.sqrt(err[..., 3:].sum(-1) + DISTANCE_EPS)).mean()
+
+
+def rollout_loss(model: PropNetDynamics, w: Windows, poses: torch.Tensor | None = None,
+                 loss: str = "mse") -> torch.Tensor:
+    """Sum over the rollout's steps of ``step_loss``; ``poses`` the rollout's, when made."""
     if poses is None:
         poses, _ = model.rollout(w.poses[:, 0], w.pusher[:, 0], w.actions, w.bbox_min,
                                  w.bbox_max)
-    return sum(state_error(model, poses[:, k], w.poses[:, k + 1]).mean()
+    return sum(step_loss(model, poses[:, k], w.poses[:, k + 1], loss)
                for k in range(w.actions.shape[1]))
 
 
@@ -148,16 +168,16 @@ def final_errors(model: PropNetDynamics, w: Windows, batch: int = 4096
 
 
 @torch.no_grad()
-def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096) -> dict:
+def evaluate(model: PropNetDynamics, w: Windows, batch: int = 4096, loss: str = "mse") -> dict:
     """Validation loss and the mean position error after the rollout (mm), beside not moving;
     one rollout per batch serves both."""
-    loss, err, still = 0.0, [], []
+    total, err, still = 0.0, [], []
     for part, poses in _rollouts(model, w, batch):
-        loss += float(rollout_loss(model, part, poses)) * len(part)
+        total += float(rollout_loss(model, part, poses, loss)) * len(part)
         e, s = _final_errors(part, poses)
         err.append(e)
         still.append(s)
-    return {"loss": loss / len(w), "rollout_pos_err_mm": 1000 * float(torch.cat(err).mean()),
+    return {"loss": total / len(w), "rollout_pos_err_mm": 1000 * float(torch.cat(err).mean()),
             "no_motion_pos_err_mm": 1000 * float(torch.cat(still).mean())}
 
 
@@ -215,12 +235,12 @@ def fit(preset: TrainPreset, data: Path, out: Path, seed: int = 0,
         for s in tqdm(range(0, len(order), preset.batch), desc=f"epoch {epoch + 1}",
                       unit="batch", leave=False, disable=not progress):
             batch = augmented(preset, train.subset(order[s:s + preset.batch]), rng)
-            loss = rollout_loss(model, batch)
+            loss = rollout_loss(model, batch, loss=preset.loss)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             total += float(loss.detach()) * min(preset.batch, len(order) - s)
-        scores = evaluate(model, val)
+        scores = evaluate(model, val, loss=preset.loss)
         scores.update(epoch=epoch + 1, train_loss=total / len(order))
         history.append(scores)
         if best is None or scores["loss"] < best["loss"]:
