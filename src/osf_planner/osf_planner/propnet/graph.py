@@ -37,8 +37,8 @@ def canonical(quat: torch.Tensor) -> torch.Tensor:
 LEVEL_WITHIN = math.radians(15)  # a box tilted less than this from face-down is taken as resting
 
 
-def _yaw_only(quat: torch.Tensor) -> torch.Tensor:
-    half = yaw_of(quat) / 2
+def _yaw_only(quat: torch.Tensor, yaw: torch.Tensor | None = None) -> torch.Tensor:
+    half = (yaw_of(quat) if yaw is None else yaw) / 2
     zero = torch.zeros_like(half)
     return torch.stack([zero, zero, torch.sin(half), torch.cos(half)], -1)
 
@@ -108,16 +108,21 @@ def headings(feats: torch.Tensor) -> torch.Tensor:
     return torch.cat([yaw_of(feats[:, :-1, 3:7]), torch.atan2(action[..., 1], action[..., 0])], 1)
 
 
-def node_inputs(feats: torch.Tensor, invariant: bool) -> torch.Tensor:
+def node_inputs(feats: torch.Tensor, invariant: bool, frame: torch.Tensor | None = None
+                ) -> torch.Tensor:
     """What the node encoder sees of the features (B, M, 16): all of them, or (``invariant``,
     ours) only what stays the same when the whole scene is turned and moved on the table (B,
     M, 14): the height, the tilt left when the heading is taken out of the orientation, the
     action in the node's frame (``headings``), the flag and the box. Turned training scenes
     teach a network that only approximately; these inputs make it exact, and absolute
-    positions, which turning does not vary in radius, are no longer seen."""
+    positions, which turning does not vary in radius, are no longer seen. ``frame``: the
+    ``headings``, where the caller has them already."""
     if not invariant:
         return feats
+    frame = headings(feats) if frame is None else frame
     quat = feats[..., 3:7]
-    tilt = canonical(quat_multiply(quat_conjugate(_yaw_only(quat)), quat))
-    action = to_heading(feats[..., 7:9], headings(feats))
+    # The pusher's orientation is the identity, its tilt too whatever its frame.
+    yaw = torch.cat([frame[:, :-1], torch.zeros_like(frame[:, -1:])], 1)
+    tilt = canonical(quat_multiply(quat_conjugate(_yaw_only(quat, yaw)), quat))
+    action = to_heading(feats[..., 7:9], frame)
     return torch.cat([feats[..., 2:3], tilt, action, feats[..., 9:16]], -1)

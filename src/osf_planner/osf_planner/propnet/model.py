@@ -130,10 +130,11 @@ class PropNetDynamics(nn.Module):
         offsets = (positions.index_select(0, receivers)
                    - positions.index_select(0, senders)) / OFFSET_SCALE
         action = feats[..., 7:9].reshape(b * m, 2).index_select(0, receivers) / ACTION_SCALE
-        if self.config.invariant:
-            frame = headings(feats).reshape(b * m)
-            heading = frame.index_select(0, receivers)
-            turn = frame.index_select(0, senders) - heading
+        frame = headings(feats) if self.config.invariant else None
+        if frame is not None:
+            flat = frame.reshape(b * m)
+            heading = flat.index_select(0, receivers)
+            turn = flat.index_select(0, senders) - heading
             geometry = torch.cat([to_heading(offsets[:, :2], heading), offsets[:, 2:],
                                   torch.cos(turn)[:, None], torch.sin(turn)[:, None],
                                   to_heading(action, heading)], -1)
@@ -142,7 +143,7 @@ class PropNetDynamics(nn.Module):
             geometry = torch.cat([offsets, to_heading(offsets[:, :2], heading), offsets[:, 2:],
                                   to_heading(action, heading)], -1)
         receivers, senders = compact[receivers], compact[senders]
-        inputs = node_inputs(feats, self.config.invariant)
+        inputs = node_inputs(feats, self.config.invariant, frame)
         x = ((inputs - self.input_mean) / self.input_std).reshape(b * m, -1).index_select(0, nodes)
         node_code = self.node_encoder(x)
         edge_code = self.edge_encoder(x, geometry, receivers, senders)
