@@ -220,7 +220,7 @@ def test_the_distance_loss_predicts_the_likelier_outcome_and_the_mse_the_mean():
     for loss, best in (("mse", 0.25), ("distance", 0.0)):
         values = [float(step_loss(model, p, true, loss)) for p in pred]
         assert float(moves[int(np.argmin(values))]) == pytest.approx(best), (loss, values)
-    assert PRESETS["random_walk"].loss == "mse"
+    assert PRESETS["full"].loss == "distance" and PRESETS["random_walk"].loss == "mse"
     with pytest.raises(ValueError, match="loss"):
         replace(PRESETS["full"], loss="l1")
 

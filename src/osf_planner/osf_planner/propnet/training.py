@@ -78,7 +78,9 @@ class TrainPreset:
 # since the rollout error lies at contact; 2000 trajectories keep its training time that of
 # random_walk's 3000. An invariant network (DynamicsConfig.invariant) trained on the same data
 # learnt faster but overfitted, ending at the same test-split rollout (0.325 against 0.323 of no
-# motion; benchmarks/README.md, twenty-fifth session): off until more data pays for it.
+# motion; benchmarks/README.md, twenty-fifth session): off until more data pays for it. full
+# trains on distances (``loss``), not the appendix's MSE, which made the network hedge at the
+# edge of contact (benchmarks/README.md, twenty-sixth session).
 PRESETS = {
     "quick": TrainPreset("quick", trajectories=300, steps=10, epochs=30,
                          scene=SceneConfig(pusher_range=0.12),
@@ -86,7 +88,7 @@ PRESETS = {
     "random_walk": TrainPreset("random_walk", trajectories=3000, steps=50, epochs=40,
                                decay="cosine"),
     "full": TrainPreset("full", trajectories=2000, steps=50, epochs=40, decay="cosine",
-                        pushes=PushRecipe("aimed")),
+                        loss="distance", pushes=PushRecipe("aimed")),
 }
 
 
