@@ -51,7 +51,7 @@ class Render:
 
     rgb: np.ndarray    # (H, W, 3) uint8
     labels: np.ndarray  # (H, W) uint8, k = the k-th object of the scene, 0 = none
-    depth: np.ndarray  # (H, W) float32 metres; 0 where nothing was hit
+    depth: np.ndarray | None  # (H, W) float32 metres, 0 where nothing was hit; None: not sent
 
 
 @dataclass(frozen=True)

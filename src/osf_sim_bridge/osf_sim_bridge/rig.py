@@ -13,9 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from osf_sim_bridge.camera import Light, Render, SimCamera
+from osf_sim_bridge.camera_process import CameraProcess
 from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import SceneConfig, sample_scene
-from osf_sim_bridge.world import ArmMount, World, WorldConfig
+from osf_sim_bridge.world import ArmMount, Snapshot, World, WorldConfig
 from osf_viperx.vx300s import PusherKinematics
 
 
@@ -56,9 +57,31 @@ class SimRig:
         self.keep_clear = [np.asarray(p, dtype=float).reshape(2) for p in keep_clear]
         self._arm_kinematics = None if arm is None else PusherKinematics(arm.table_from_base,
                                                                          arm.tool)
+        self.apart: CameraProcess | None = None
 
     def close(self) -> None:
+        if self.apart is not None:
+            self.apart.close()
         self.world.close()
+
+    def cameras_apart(self) -> CameraProcess:
+        """The rig's cameras rendering in a process of their own (a world in real time must
+        not wait for them), kept showing each reset's scene from here on."""
+        if self.apart is None:
+            self.apart = CameraProcess(self.cameras, self.world.config, self.light,
+                                       self.ycb_root, self.world.arm_mount)
+            self._load_apart()
+        return self.apart
+
+    def _load_apart(self) -> None:
+        if self.apart is not None:
+            pusher = self.world.pusher_position()[:2]
+            self.apart.load(self.world.names, self.world.object_poses(),
+                            None if not np.all(np.isfinite(pusher)) else pusher)
+
+    def snapshot(self) -> tuple[RigState, Snapshot]:
+        """The state and where every body is, at one instant."""
+        return self.state(), self.world.snapshot()
 
     def reset(self, seed: int, names: list[str], poses=None, pusher_xy=None) -> RigState:
         """A fresh scene of ``names`` drawn with ``seed`` (the same seed gives the same scene),
@@ -76,12 +99,13 @@ class SimRig:
             if pusher_xy.shape != (2,) or not np.all(np.isfinite(pusher_xy)):
                 raise ValueError("a given arrangement needs a finite pusher position")
             self.world.reset(list(names), poses, pusher_xy)
-            return self.state()
-        clear = None
-        if self._arm_kinematics is not None:
-            q = self.world.arm_controller.desired(self.world.time)[0]
-            clear = [self._arm_kinematics.tip(q)[:2], *self.keep_clear]
-        draw_scene(self.world, seed, names, self.scene_config, clear)
+        else:
+            clear = None
+            if self._arm_kinematics is not None:
+                q = self.world.arm_controller.desired(self.world.time)[0]
+                clear = [self._arm_kinematics.tip(q)[:2], *self.keep_clear]
+            draw_scene(self.world, seed, names, self.scene_config, clear)
+        self._load_apart()
         return self.state()
 
     def act(self, velocity) -> np.ndarray:

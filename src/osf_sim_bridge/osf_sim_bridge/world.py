@@ -69,6 +69,16 @@ class ArmMount:
     initial: tuple[float, ...] = tuple(SLEEP_POSE)
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """Where every body is at one instant: what a camera needs to show it
+    (``camera_process``)."""
+
+    poses: np.ndarray               # (N, 7) the objects, table frame
+    pusher_pose: np.ndarray | None  # (7,) the floating pusher's body, if there is one
+    arm_joints: np.ndarray | None   # (6,) the simulated arm's joints, if there is one
+
+
 class World:
     """A PyBullet DIRECT client holding the table, the objects and the pusher."""
 
@@ -239,6 +249,26 @@ class World:
         for body, pose in zip(self._bodies, poses, strict=True):
             pb.resetBasePositionAndOrientation(body, pose[:3].tolist(), pose[3:].tolist(),
                                                physicsClientId=self.client)
+
+    def snapshot(self) -> Snapshot:
+        pusher = None
+        if self._pusher is not None:
+            pos, quat = pb.getBasePositionAndOrientation(self._pusher,
+                                                         physicsClientId=self.client)
+            pusher = np.r_[pos, quat]
+        return Snapshot(self.object_poses(), pusher,
+                        None if self.arm is None else self.arm.joint_state()[0])
+
+    def show(self, snapshot: Snapshot) -> None:
+        """Put every body where ``snapshot`` says, without physics: a mirror of another world
+        for its cameras."""
+        self.place(snapshot.poses)
+        if snapshot.pusher_pose is not None and self._pusher is not None:
+            p = snapshot.pusher_pose
+            pb.resetBasePositionAndOrientation(self._pusher, p[:3].tolist(), p[3:].tolist(),
+                                               physicsClientId=self.client)
+        if snapshot.arm_joints is not None and self.arm is not None:
+            self.arm.reset(snapshot.arm_joints)
 
     # --- stepping --------------------------------------------------------------------------
     def clamp_velocity(self, velocity) -> np.ndarray:

@@ -6,7 +6,10 @@ While no command comes it re-publishes that state, with the same stamp, every re
 a lost observation comes again, and the planner, seeing the world still at the state it
 commanded from, knows its command was lost.
 Continuous mode: commands are followed in real time; a command older than command_timeout stops
-the pusher, and cameras publish at publish_rate. Bad commands are refused or clamped with a
+the pusher, and cameras publish at publish_rate at most, rendered in a process of their own
+(``camera_process``) from a snapshot of the world, so physics and the arm's joint states keep
+their rate however long the frames take; each frame, the ground truth and the pusher state of
+one snapshot share its stamp. Bad commands are refused or clamped with a
 warning; the node keeps serving. Each camera's empty-table capture (the table alone in the same
 light, as a real rig takes one before objects are placed) is latched on
 /cameras/<cam>/background, for background masks.
@@ -40,6 +43,7 @@ from osf_interfaces.calibration_file import CalibrationFileError, load_calibrati
 from osf_interfaces.msg import MaskLabels, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.camera import Light, SimCamera
+from osf_sim_bridge.camera_process import CameraProcessError
 from osf_sim_bridge.rig import RigState, SimRig
 from osf_sim_bridge.world import ArmMount, WorldConfig
 from osf_viperx.joint_trajectory import TrajectoryError
@@ -164,9 +168,13 @@ class PyBulletBridge(Node):
         self._last_tick = time.monotonic()
         self._stamp = None          # of the state last published
         self._published = -math.inf
+        self._apart = None           # continuous: the cameras' process
+        self._frame_stamp = None     # of the frames it renders now
+        self._requested = -math.inf
         if s.mode == "continuous":
+            self._apart = self.rig.cameras_apart()
             self.create_timer(1.0 / s.control_rate, self._on_control_tick)
-            self.create_timer(1.0 / s.publish_rate, self._publish_observation)
+            self.create_timer(0.01, self._on_camera_tick)
         elif s.republish_period > 0:
             self.create_timer(min(0.25, s.republish_period / 4), self._republish_if_idle)
 
@@ -255,6 +263,19 @@ class PyBulletBridge(Node):
             self._joints_pub.publish(conv.arrays_to_joint_state(
                 JOINT_NAMES, *world.arm_joint_state(), self.get_clock().now().to_msg()))
 
+    def _on_camera_tick(self) -> None:
+        """Continuous: publish the frames the camera process finished, and hand it the next
+        snapshot once a frame period has passed."""
+        try:
+            frames = self._apart.frames(0.0)
+            if frames is not None:
+                self._publish_frames(frames, self._frame_labels, self._frame_stamp)
+            if not self._apart.busy and \
+                    time.monotonic() - self._requested >= 1.0 / self.settings.publish_rate:
+                self._publish_observation()
+        except CameraProcessError as err:
+            self.get_logger().error(f"no camera frames: {err}", throttle_duration_sec=10.0)
+
     # --- publishing ------------------------------------------------------------------------
     def _republish_if_idle(self) -> None:
         if time.monotonic() - self._published >= self.settings.republish_period:
@@ -267,17 +288,31 @@ class PyBulletBridge(Node):
                 rgb, "rgb8", Header(stamp=stamp, frame_id=cam.name)))
 
     def _publish_observation(self, stamp=None):
-        """Everything the world shows now, stamped ``stamp`` (default: now)."""
+        """Everything the world shows now, stamped ``stamp`` (default: now); in continuous
+        mode the frames follow once the camera process has rendered them."""
         stamp = stamp or self.get_clock().now().to_msg()
         self._stamp, self._published = stamp, time.monotonic()
+        if self._apart is not None:
+            state, snapshot = self.rig.snapshot()
+            self._publish_state(state, stamp)
+            self._requested = time.monotonic()
+            self._frame_stamp, self._frame_labels = stamp, list(state.names)
+            self._apart.request(snapshot)
+            return stamp
         state = self.rig.state()
-        labels = list(state.names)
         views = self.rig.observe()
+        self._publish_state(state, stamp)
+        self._publish_frames(views, list(state.names), stamp)
+        return stamp
+
+    def _publish_state(self, state: RigState, stamp) -> None:
         # Small messages first: sent after the burst of images, one was often lost and only
         # repaired by the reliable writer's next heartbeat, seconds later.
         self._truth_pub.publish(self._scene_msg(state, stamp))
         if self._pusher_pub is not None:
             self._pusher_pub.publish(conv.array_to_pusher_state(state.pusher, stamp))
+
+    def _publish_frames(self, views, labels: list[str], stamp) -> None:
         for cam, _ in views:
             _, info_pub, _, labels_pub = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
@@ -288,7 +323,6 @@ class PyBulletBridge(Node):
             cam_header = Header(stamp=stamp, frame_id=cam.name)
             mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
             image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
-        return stamp
 
     def _scene_msg(self, state: RigState, stamp) -> SceneState:
         arrays = conv.SceneArrays(state.names, state.poses, state.bbox_min, state.bbox_max,
