@@ -12,10 +12,7 @@ nodes:
     package: osf_viperx
     executable: viperx_driver
     params_files: [package://osf_viperx/config/viperx_driver.yaml]
-    # The simulated arm's joint states come from the bridge, which also renders three
-    # 640x480 cameras on the same two cores: a gap of 0.5 s (the real arm's bound) happened
-    # mid-episode and halted the arm until resumed.
-    parameters: {mode: continuous, joint_state_timeout: 2.0}
+    parameters: {mode: continuous}
   camera_ingest:
     package: osf_perception
     executable: camera_ingest

@@ -70,6 +70,13 @@ class CameraProcess:
         child.close()
         self.busy = False
 
+    def _send(self, message) -> None:
+        try:
+            self._conn.send(message)
+        except OSError as err:   # a broken pipe: the child is gone
+            raise CameraProcessError(f"the camera process is gone (exit code "
+                                     f"{self._process.exitcode}): {err}") from None
+
     def _reply(self, timeout: float | None):
         if not self._conn.poll(timeout):
             if not self._process.is_alive():
@@ -87,7 +94,7 @@ class CameraProcess:
     def load(self, names: list[str], poses: np.ndarray, pusher_xy, timeout: float = 60.0):
         """The episode's objects (and pusher), as the world was just reset with them."""
         self.frames(timeout)   # a frame of the old scene still in flight is dropped
-        self._conn.send(("scene", (list(names), np.asarray(poses, dtype=float),
+        self._send(("scene", (list(names), np.asarray(poses, dtype=float),
                                    None if pusher_xy is None else np.asarray(pusher_xy))))
         if self._reply(timeout) is None:
             raise CameraProcessError(f"the camera process did not load the scene in "
@@ -96,7 +103,7 @@ class CameraProcess:
     def request(self, snapshot: Snapshot) -> None:
         if self.busy:
             raise CameraProcessError("a frame is still being rendered")
-        self._conn.send(("render", snapshot))
+        self._send(("render", snapshot))
         self.busy = True
 
     def frames(self, timeout: float | None = 0.0) -> list[tuple[SimCamera, Render]] | None:

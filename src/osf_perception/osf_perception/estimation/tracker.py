@@ -26,6 +26,13 @@ the appendix's real images start from PoseCNN's (section 7: 125 iterations x 15 
 IoU), then the refinement. That 7N-D search often tilts an object, so with masks each object's
 result competes with the estimate from its masks alone.
 
+An object with no mask pixels in any view (hidden behind another or the arm, merged with a
+neighbour's blob, pushed out of view) is held at its last pose while the others are tracked,
+and reported with confidence 0 (``hidden``); where it shows again, its held pose leaves it off
+its masks and the narrow search finds it. Only an estimate that starts from nothing needs every
+object seen. A warm start is taken only where it matches the masks of the observation it
+starts on; ``forget`` drops the estimate (a new episode), keeping the light.
+
 Masks without names (no view's labels name a configured object: background subtraction's
 ``object_k``) are labelled by object before any search: by ``identify`` where the estimate
 starts from nothing (the first observation, a lost track), else at the poses it starts from
@@ -101,6 +108,8 @@ class TrackerState:
     prior: np.ndarray | None = None     # (N, 7) a detector's poses, for the next update only
     from_prior: int = 0         # updates started from a prior
     identified: int = 0         # masks without names matched to the objects from nothing
+    hidden: list[str] = field(default_factory=list)   # the last update's objects held unseen
+    warm_refused: int = 0       # warm starts dropped: they did not match their observation
 
 
 def _renumbered_masks(views: list[ViewArrays], names: list[str], shape) -> np.ndarray | None:
@@ -177,17 +186,32 @@ class Tracker:
         self.state = TrackerState()
         self._blobs: np.ndarray | None = None   # this update's masks without names
         self._found: np.ndarray | None = None   # the poses their identification settled on
+        self._held: list[int] = []              # this update's objects without mask pixels
 
-    def _check_masks(self, obs: ObservedViews, search: PoseSearch) -> None:
+    def _unseen(self, obs: ObservedViews, search: PoseSearch) -> list[int]:
+        """The objects with too few mask pixels in every view to be searched for."""
         if search.loss == "mse" or obs.labels is None:
-            return
+            return []
         counts = [(obs.labels == k + 1).sum() for k in range(len(self.names))]
-        empty = [n for n, c in zip(self.names, counts, strict=True)
-                 if c < self.settings.min_mask_pixels]
-        if len(empty) == len(self.names):
+        return [k for k, c in enumerate(counts) if c < self.settings.min_mask_pixels]
+
+    def _check_masks(self, obs: ObservedViews, search: PoseSearch,
+                     can_hold: bool = False) -> list[int]:
+        """The objects to hold at their last pose (``can_hold``: there is one); an estimate
+        from nothing needs every object seen."""
+        empty = self._unseen(obs, search)
+        if len(empty) == len(self.names) and not can_hold:
             raise EstimationError("every object's mask is empty in every view")
-        if empty:
-            raise EstimationError(f"no mask pixels for {', '.join(empty)} in any view")
+        if empty and not can_hold:
+            names = ", ".join(self.names[k] for k in empty)
+            raise EstimationError(f"no mask pixels for {names} in any view")
+        return empty
+
+    def _seen(self) -> list[int] | None:
+        """The objects this update searches: None for all of them."""
+        if not self._held:
+            return None
+        return [k for k in range(len(self.names)) if k not in self._held]
 
     def _checked(self, poses, what: str) -> np.ndarray:
         p = np.asarray(poses, dtype=np.float64)
@@ -204,6 +228,13 @@ class Tracker:
         track turns out lost there, the initial search runs after all."""
         p = self._checked(poses, "warm start")
         self.state.poses, self.state.warm, self.state.centres = p, True, None
+
+    def forget(self) -> None:
+        """Drop the estimate (the world was reset to a new scene): the next update searches
+        from nothing. The light, the room's, is kept."""
+        st = self.state
+        st.poses = st.last = st.centres = st.floor = st.prior = None
+        st.warm, st.strays, st.hidden = False, [], []
 
     def set_prior(self, poses) -> None:
         """Start the next update from a detector's ``poses`` (N, 7): the prior search (IoU
@@ -224,7 +255,12 @@ class Tracker:
                                      search.loss != "mse" and blobs is None, self.backgrounds)
         if blobs is not None:
             obs = self._named(obs, prior if prior is not None else None if first else st.poses)
-        self._check_masks(obs, search)
+        if st.warm and not first and prior is None and not self._warm_fits(obs):
+            first, search = True, s.initial
+            if blobs is not None:
+                obs = self._named(obs, None)
+        self._held = self._check_masks(obs, search, can_hold=not first and prior is None)
+        st.hidden = [self.names[k] for k in self._held]
         masks = search.loss == "iou" and obs.labels is not None
         centres = mask_centres(obs, len(self.names))
         st.strays = []
@@ -234,21 +270,47 @@ class Tracker:
         elif first:
             result = self._search_anew(obs)
         else:
-            start = self._tracking_start(obs, centres) if masks else st.poses
-            result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates,
-                                    sigma_scale=self._sigma_scale(centres, search))
-            if masks and s.lost_after is not None:
-                losses = object_losses(self.models, result.poses[None], obs)[0]
-                strays = np.flatnonzero(losses > self._stray_bars())
-                if strays.size:
-                    st.strays = [self.names[k] for k in strays]
-                    result = self._recover(obs, result, strays, centres)
-                    st.reinitialised += 1
+            result = self._track(obs, search, centres, masks)
         if not np.all(np.isfinite(result.poses)) or not np.isfinite(result.loss):
             raise EstimationError("the pose search returned NaN; keeping the last estimate")
         st.poses, st.last, st.warm, st.centres = result.poses, result, False, centres
         st.updates += 1
         return result
+
+    def _track(self, obs: ObservedViews, search: PoseSearch, centres: np.ndarray,
+               masks: bool) -> PoseEstimate:
+        """Tracking from the last estimate, the objects without mask pixels held; those it
+        left off their masks searched again."""
+        s, st = self.settings, self.state
+        if len(self._held) == len(self.names):     # nothing seen: every object held
+            return PoseEstimate(st.poses.copy(), float(len(self.names)), 0.0, 0, [])
+        start = self._tracking_start(obs, centres) if masks else st.poses
+        result = estimate_poses(self.models, obs, search, start, seed=s.seed + st.updates,
+                                objects=self._seen(),
+                                sigma_scale=self._sigma_scale(centres, search))
+        if masks and s.lost_after is not None:
+            losses = object_losses(self.models, result.poses[None], obs)[0]
+            losses[self._held] = 0.0          # held, not astray
+            strays = np.flatnonzero(losses > self._stray_bars())
+            if strays.size:
+                st.strays = [self.names[k] for k in strays]
+                result = self._recover(obs, result, strays, centres)
+                st.reinitialised += 1
+        return result
+
+    def _warm_fits(self, obs: ObservedViews) -> bool:
+        """Whether the warm-start poses match this observation's masks as a track would (a
+        kept estimate of another episode's scene does not); without masks there is nothing
+        to judge by, and the warm start stands."""
+        if obs.labels is None or self.settings.lost_after is None:
+            return True
+        losses = object_losses(self.models, self.state.poses[None], obs)[0]
+        losses[self._unseen(obs, self.settings.tracking)] = 0.0
+        if self._matches(losses):
+            return True
+        self.state.warm_refused += 1
+        self.forget()
+        return False
 
     def _sigma_scale(self, centres: np.ndarray, search) -> np.ndarray | None:
         """Per object, tracking's step size as a multiple of its sigma: ``still_sigma`` for an
@@ -315,6 +377,7 @@ class Tracker:
 
     def estimate_goal(self, views: list[ViewArrays]) -> PoseEstimate:
         """Poses of a goal arrangement from its images: the initial search, state untouched."""
+        self._held = []
         blobs = unnamed_blobs(views, self.names)
         obs = observation_from_views(views, self.names, self.state.light,
                                      self.settings.initial.loss != "mse" and blobs is None,
@@ -345,7 +408,9 @@ class Tracker:
             # A box found standing where it lies (a warm start across a reset) scored ~0.2
             # per object on average; objects pushed against each other, partly hidden by the
             # pusher, score up to ~0.2 each after this search (demo scenes, quick models).
-            if self._matches(object_losses(self.models, found.poses[None], obs)[0]):
+            losses = object_losses(self.models, found.poses[None], obs)[0]
+            losses[self._held] = 0.0
+            if self._matches(losses):
                 self.state.found_narrowly += 1
                 return found
         if self._blobs is not None:  # labelled at poses now known wrong: match them anew
@@ -393,7 +458,12 @@ class Tracker:
             if obs.labels is None:
                 return searched
             return self._better_of(searched, self._initial(obs), obs)
-        result = estimate_poses(self.models, obs, s.initial, None, seed=s.seed)
+        start = None
+        if self._held:   # a lost track with objects unseen: those stay where they were
+            start = triangulate_masks(obs, len(self.names), self.models)
+            start[self._held] = self.state.poses[self._held]
+        result = estimate_poses(self.models, obs, s.initial, start, seed=s.seed,
+                                objects=self._seen())
         if self._found is not None:
             # A blob split between touching objects by the rendered label map can leave one
             # object's masks that triangulate far off (a potted meat can 17 cm away and 9 cm
@@ -412,7 +482,8 @@ class Tracker:
     def _refined(self, result: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
         s = self.settings
         if s.refine is not None and (obs.labels is not None or s.refine.loss == "mse"):
-            result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed)
+            result = refine_estimate(result, self.models, obs, s.refine, seed=s.seed,
+                                     objects=self._seen())
         return result
 
     def _better_of(self, a: PoseEstimate, b: PoseEstimate, obs: ObservedViews) -> PoseEstimate:
@@ -436,6 +507,17 @@ class Tracker:
         """1 for a perfect match, falling with the loss per object and view."""
         per = result.loss / max(1, len(self.models) * views)
         return float(np.clip(1.0 - per, 0.0, 1.0))
+
+    def confidences(self, result: PoseEstimate, views: int) -> np.ndarray:
+        """(N,) the estimate's confidence for each object; 0 for those held unseen (their
+        pose is the last one seen, not a measurement)."""
+        held = [self.names.index(n) for n in self.state.hidden]
+        seen = len(self.names) - len(held)
+        # Each unseen object adds a whole (1 - IoU) to the loss: not the seen ones' doing.
+        per = max(result.loss - len(held), 0.0) / max(1, seen * views)
+        conf = np.full(len(self.names), float(np.clip(1.0 - per, 0.0, 1.0)))
+        conf[held] = 0.0
+        return conf
 
 
 def mask_centres(obs: ObservedViews, n: int) -> np.ndarray:
