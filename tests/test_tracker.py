@@ -303,10 +303,74 @@ def test_the_kept_estimate_is_used_only_when_fresh_and_of_these_objects(tmp_path
     path, poses = tmp_path / "last.json", np.tile([0.1, 0.0, 0.05, 0, 0, 0, 1.0], (3, 1))
     assert saved_poses(path, NAMES, 30, 100.0)[0] is None
     save_poses(path, NAMES, poses, now=100.0)
-    kept, why = saved_poses(path, NAMES, 30, 110.0)
+    kept, why, saved_at = saved_poses(path, NAMES, 30, 110.0)
     np.testing.assert_allclose(kept, poses)
-    assert "10.0 s old" in why
+    assert "10.0 s old" in why and saved_at == 100.0
     assert saved_poses(path, NAMES, 30, 131.0)[0] is None
     assert "other objects" in saved_poses(path, NAMES[:2], 30, 110.0)[1]
     path.write_text("{not json")
     assert "unreadable" in saved_poses(path, NAMES, 30, 110.0)[1]
+
+
+def _hide(views, name):
+    """The views with ``name``'s mask pixels gone, as when it is hidden in every view."""
+    out = []
+    for v in views:
+        mask = v.mask.copy()
+        mask[mask == v.labels.index(name) + 1] = 0
+        out.append(replace(v, mask=mask))
+    return out
+
+
+def test_an_object_hidden_in_every_view_is_held_and_found_when_it_shows_again(models, rig):
+    """The scene goes on: the hidden object keeps its last pose at confidence 0 while the
+    others are tracked; moved while hidden, it is searched again where it shows."""
+    _, observe = rig
+    tracker = Tracker(models, SETTINGS)
+    views, truth = observe(41)
+    first = tracker.update(views)
+    with pytest.raises(tracker_module.EstimationError, match="no mask pixels for "
+                                                             "010_potted_meat_can"):
+        Tracker(models, SETTINGS).update(_hide(views, NAMES[2]))  # nothing to hold yet
+    moved = truth.copy()
+    moved[0, :2] += [0.02, -0.01]               # the box pushed, the can hidden and moved
+    moved[2, :2] += [0.04, 0.03]
+    views, truth = observe(41, moved)
+    held = tracker.update(_hide(views, NAMES[2]))
+    assert tracker.state.hidden == [NAMES[2]]
+    np.testing.assert_array_equal(held.poses[2], first.poses[2])
+    assert errors(held.poses, truth)[:2].max() < 0.01, errors(held.poses, truth)
+    conf = tracker.confidences(held, len(views))
+    assert conf[2] == 0.0 and conf[:2].min() > 0.5, conf
+    everything = tracker.update([replace(v, mask=np.zeros_like(v.mask)) for v in views])
+    np.testing.assert_array_equal(everything.poses, held.poses)
+    assert tracker.confidences(everything, len(views)).max() == 0.0
+    shown = tracker.update(views)
+    assert tracker.state.hidden == [] and NAMES[2] in tracker.state.strays
+    assert errors(shown.poses, truth).max() < 0.01, errors(shown.poses, truth)
+
+
+def test_a_warm_start_that_does_not_fit_the_observation_is_dropped(models, rig):
+    """Another episode's kept estimate: with tracking by appearance (masks in the first frame
+    only) nothing would notice later, so the masks it starts on judge it; one that fits is
+    taken; ``forget`` (a reset) searches anew and keeps the light."""
+    _, observe = rig
+    appearance = replace(SETTINGS, tracking=PoseSearch(sigma=0.01, population=50,
+                                                       iterations=2, loss="mse"))
+    old_views, _ = observe(42)
+    views, truth = observe(43)
+    kept = Tracker(models, SETTINGS).update(old_views).poses
+    tracker = Tracker(models, appearance)
+    tracker.warm_start(kept)
+    result = tracker.update(views)
+    assert tracker.state.warm_refused == 1
+    assert errors(result.poses, truth).max() < 0.01, errors(result.poses, truth)
+    fitting = Tracker(models, appearance)
+    fitting.warm_start(result.poses)
+    fitting.update(views)
+    assert fitting.state.warm_refused == 0 and fitting.state.reinitialised == 0
+    light = tracker.state.light
+    tracker.forget()
+    assert tracker.state.poses is None and tracker.state.light is light
+    again = tracker.update(old_views)
+    assert again.renders > 10 * SETTINGS.tracking.population   # the initial search ran

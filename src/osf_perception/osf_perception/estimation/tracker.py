@@ -539,22 +539,24 @@ def save_poses(path: str | Path, names: list[str], poses: np.ndarray, now: float
 
 
 def saved_poses(path: str | Path, names: list[str], max_age: float,
-                now: float) -> tuple[np.ndarray | None, str]:
+                now: float) -> tuple[np.ndarray | None, str, float]:
     """The poses ``save_poses`` wrote, if they are of these objects and at most ``max_age``
-    seconds old; else None. The text says which, for the log."""
+    seconds old, else None; the text says which, for the log; when they were saved (-inf when
+    not used)."""
     path = Path(path)
     if not path.is_file():
-        return None, f"no saved estimate at {path}"
+        return None, f"no saved estimate at {path}", -np.inf
     try:
         doc = json.loads(path.read_text())
         poses = np.asarray(doc["poses"], dtype=np.float64)
         saved_names, age = list(doc["names"]), now - float(doc["time"])
     except (OSError, ValueError, KeyError, TypeError) as err:
-        return None, f"the saved estimate {path} is unreadable ({err})"
+        return None, f"the saved estimate {path} is unreadable ({err})", -np.inf
     if saved_names != list(names) or poses.shape != (len(names), 7):
-        return None, f"the saved estimate {path} is of other objects ({saved_names})"
+        return None, f"the saved estimate {path} is of other objects ({saved_names})", -np.inf
     if not 0 <= age <= max_age:
-        return None, f"the saved estimate {path} is {age:.0f} s old (more than {max_age:.0f})"
+        return (None, f"the saved estimate {path} is {age:.0f} s old (more than "
+                      f"{max_age:.0f})", -np.inf)
     if not np.all(np.isfinite(poses)):
-        return None, f"the saved estimate {path} holds NaN"
-    return poses, f"warm start from {path} ({age:.1f} s old)"
+        return None, f"the saved estimate {path} holds NaN", -np.inf
+    return poses, f"warm start from {path} ({age:.1f} s old)", now - age

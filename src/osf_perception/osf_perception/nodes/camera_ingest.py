@@ -11,13 +11,15 @@ ViperX driver's), are kept out of background masks, so they never become objects
 they show and no object does, masks of either source label them ``robot`` (``robot_in_masks``),
 so the estimator does not take what they hide for the table.
 With ``mask_frames: first`` masks go out only until the estimator's first /osf/scene (the
-appendix's masks in the first frame; it then tracks by appearance).
+appendix's masks in the first frame; it then tracks by appearance), and again after each new
+episode on /osf/episode until its first scene.
 A camera missing past the timeout is reported; the observation goes out without it only if
 the minimum of views is met.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,8 +163,11 @@ class CameraIngest(Node):
         self.pusher: dict[tuple[int, int], np.ndarray] = {}
         self.body: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         self._estimated = False     # mask_frames first: a scene came, masks are no more sent
+        self._episode = -math.inf   # stamp (s) the latest episode began at
         if s.mask_frames == "first":
             self.create_subscription(SceneState, "/osf/scene", self._on_scene, 2)
+            self.create_subscription(Header, "/osf/episode", self._on_episode, QoSProfile(
+                depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
         if s.mask_source == "topic" and s.source == "topics":
             for cam in s.cameras:
                 self.create_subscription(Image, f"/cameras/{cam}/mask",
@@ -195,9 +200,18 @@ class CameraIngest(Node):
             self.get_logger().error(f"ignoring calibration: {err}")
 
     def _on_scene(self, msg: SceneState) -> None:
+        if conv.time_to_seconds(msg.header.stamp) < self._episode - 1e-6:
+            return                  # a scene of the episode before
         if not self._estimated:
             self.get_logger().info("the first scene is out: no more masks (mask_frames first)")
         self._estimated = True
+
+    def _on_episode(self, msg: Header) -> None:
+        """A new scene on the table: masks again until the estimator's first scene of it."""
+        self._episode = conv.time_to_seconds(msg.stamp)
+        if self._estimated:
+            self.get_logger().info("a new episode: masks until its first scene")
+        self._estimated = False
 
     # --- frames ----------------------------------------------------------------------------
     def _image_callback(self, cam: str):

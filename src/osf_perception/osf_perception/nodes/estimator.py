@@ -9,7 +9,10 @@ the tracking (76 % of the estimator's, profiled in ``make demo``). Serves light 
 and goal-from-image. A ``SceneState`` on ``/osf/prior`` (a detector's poses of every configured
 object) starts the next estimate from it: the appendix's real-image search (125 x 15 at sigma
 0.05, ``prior.*``) and the refinement, in place of the initial search or of tracking. Bad input
-is logged and the last good estimate kept.
+is logged and the last good estimate kept. An object no view shows keeps its last pose at
+confidence 0, and the scene still goes out. A new episode on the latched ``/osf/episode`` (the
+bridge's resets; anyone who rearranges the table) drops an estimate made before it: the next
+observation stamped from then on is searched afresh.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 from osf_common.cache import default_cache_dir
@@ -155,9 +160,11 @@ class Estimator(Node):
         self._overlay_time = -float("inf")
         self.state_file = (Path(default_cache_dir()) / s.state_file).expanduser() \
             if s.state_file else None
+        self._estimated_at = -math.inf   # stamp (s) of what the estimate was made from
+        self._episode = -math.inf        # stamp (s) the latest episode began at
         if self.state_file is not None:
-            poses, why = saved_poses(self.state_file, list(s.objects), s.warm_start_age,
-                                     time.time())
+            poses, why, self._estimated_at = saved_poses(
+                self.state_file, list(s.objects), s.warm_start_age, time.time())
             if poses is not None:
                 self.tracker.warm_start(poses)
             self.get_logger().info(why)
@@ -169,6 +176,8 @@ class Estimator(Node):
         self.overlay_pub = self.create_publisher(Image, "/osf/debug/overlay", 2)
         self.create_subscription(Observation, "/osf/observation", self._on_observation, 2)
         self.create_subscription(SceneState, "/osf/prior", self._on_prior, 2)
+        self.create_subscription(Header, "/osf/episode", self._on_episode, QoSProfile(
+            depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
         if s.background_topic:
             subscribe_backgrounds(self, s.cameras, self.tracker.backgrounds)
         self.create_service(EstimateLight, "/osf/estimate_light", self._on_estimate_light)
@@ -239,6 +248,18 @@ class Estimator(Node):
             return
         self.get_logger().info("pose prior received: the next estimate starts from it")
 
+    def _on_episode(self, msg: Header) -> None:
+        self._episode = conv.time_to_seconds(msg.stamp)
+        self.get_logger().info(f"a new episode from {self._episode:.3f}")
+
+    def _start_episode(self, stamp: float) -> None:
+        """An observation of an episode newer than the estimate: estimate it afresh."""
+        if self._estimated_at < self._episode <= stamp + 1e-6:
+            if self.tracker.state.poses is not None:
+                self.get_logger().info("a new episode: its scene is estimated afresh")
+            self.tracker.forget()
+            self._estimated_at = stamp
+
     def _on_observation(self, msg: Observation) -> None:
         if self._last_scene is not None and msg.header.stamp == self._last_scene.header.stamp:
             # A state the world sent again (lock-step's recovery of a lost message) is not
@@ -249,21 +270,24 @@ class Estimator(Node):
                                    "(same stamp), its scene sent again",
                                    throttle_duration_sec=30.0)
             return
+        self._start_episode(conv.time_to_seconds(msg.header.stamp))
         st = self.tracker.state
-        before = (st.reinitialised, st.found_narrowly, st.warm, st.from_prior)
+        before = (st.reinitialised, st.found_narrowly, st.warm, st.from_prior, st.warm_refused)
         try:
             views = self._views(msg)
             result = self.tracker.update(views)
         except (EstimationError, ValueError) as err:
             self.get_logger().error(f"observation {msg.step}: {err}")
             return
+        self._estimated_at = conv.time_to_seconds(msg.header.stamp)
         self.latest_views, self._latest_header = views, msg.header
         self._log_update(msg.step, before, result)
         self.get_logger().info(f"observation {msg.step}: loss {result.loss:.3f} in "
                                f"{result.seconds:.2f} s", throttle_duration_sec=2.0)
         if not self.context.ok():  # shut down while estimating
             return
-        scene = self._scene(result, len(views), msg.step, msg.header.stamp)
+        scene = self._scene(result, self.tracker.confidences(result, len(views)), msg.step,
+                            msg.header.stamp)
         self.scene_pub.publish(scene)
         self._last_scene = scene
         if self.state_file is not None:
@@ -277,7 +301,14 @@ class Estimator(Node):
 
     def _log_update(self, step: int, before: tuple, result) -> None:
         """What the update had to do beyond tracking: a prior, a narrow search, a lost track."""
-        st, (searched, narrow, warm, priors) = self.tracker.state, before
+        st, (searched, narrow, warm, priors, refused) = self.tracker.state, before
+        if st.hidden:
+            self.get_logger().warning(f"observation {step}: no view shows "
+                                      f"{', '.join(st.hidden)}: kept at the last pose seen "
+                                      "(confidence 0)", throttle_duration_sec=5.0)
+        if st.warm_refused > refused:
+            self.get_logger().info(f"observation {step}: the warm start does not fit the "
+                                   "masks: searched from nothing")
         if st.from_prior > priors:
             prior = self.tracker.settings.prior
             self.get_logger().info(f"observation {step}: estimated from the pose prior "
@@ -311,12 +342,11 @@ class Estimator(Node):
             self._light_published = st.light_fit
             self.light_pub.publish(self._light_msg(msg.header.stamp))
 
-    def _scene(self, result, views: int, step: int, stamp) -> SceneState:
+    def _scene(self, result, confidence, step: int, stamp) -> SceneState:
         boxes = [m.bbox for m in self.tracker.models]
-        conf = self.tracker.confidence(result, views)
         arrays = conv.SceneArrays(list(self.tracker.names), result.poses,
                                   [b[0] for b in boxes], [b[1] for b in boxes],
-                                  [conf] * len(boxes), np.zeros(3), step)
+                                  confidence, np.zeros(3), step)
         return conv.arrays_to_scene(arrays, stamp)
 
     def _light_msg(self, stamp) -> LightEstimate:
@@ -371,7 +401,8 @@ class Estimator(Node):
         except (EstimationError, ValueError) as err:
             response.success, response.message = False, str(err)
             return response
-        response.goal = self._scene(result, len(views), 0, self.get_clock().now().to_msg())
+        conf = [self.tracker.confidence(result, len(views))] * len(self.tracker.names)
+        response.goal = self._scene(result, conf, 0, self.get_clock().now().to_msg())
         self.goal_pub.publish(response.goal)
         response.success, response.message = True, f"goal loss {result.loss:.3f}"
         return response

@@ -12,7 +12,9 @@ their rate however long the frames take; each frame, the ground truth and the pu
 one snapshot share its stamp. Bad commands are refused or clamped with a
 warning; the node keeps serving. Each camera's empty-table capture (the table alone in the same
 light, as a real rig takes one before objects are placed) is latched on
-/cameras/<cam>/background, for background masks.
+/cameras/<cam>/background, for background masks. Every reset (and the first scene) is
+announced, latched, on /osf/episode: a header stamped with the new scene's first state, from
+which the estimator starts afresh.
 
 pusher: vx300s puts the simulated ViperX 300 in place of the floating cylinder (continuous mode
 only): the bridge then plays the robot's ros2_control, taking /<robot>/arm_controller/
@@ -151,6 +153,7 @@ class PyBulletBridge(Node):
         self._background_pubs = {c.name: self.create_publisher(
             Image, f"/cameras/{c.name}/background", latched) for c in cams}
         self._truth_pub = self.create_publisher(SceneState, "/sim/ground_truth", 10)
+        self._episode_pub = self.create_publisher(Header, "/osf/episode", latched)
         self._pusher_pub = self._joints_pub = None
         if arm is None:
             self._pusher_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
@@ -183,7 +186,7 @@ class PyBulletBridge(Node):
         self.get_logger().info(
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
             f"{', '.join(s.objects)}, seed {s.seed}")
-        self._publish_observation()
+        self._new_episode(self._publish_observation())
         self._last_tick = time.monotonic()  # the set-up above is not time the world missed
 
     def on_shutdown(self) -> None:
@@ -206,6 +209,7 @@ class PyBulletBridge(Node):
             return response
         self._command, self._command_time = np.zeros(2), -math.inf
         stamp = self._publish_observation()
+        self._new_episode(stamp)
         self._last_tick = time.monotonic()
         response.success, response.message = True, (
             "episode reset to the given arrangement" if request.object_poses
@@ -280,6 +284,10 @@ class PyBulletBridge(Node):
     def _republish_if_idle(self) -> None:
         if time.monotonic() - self._published >= self.settings.republish_period:
             self._publish_observation(self._stamp)
+
+    def _new_episode(self, stamp) -> None:
+        """Latched: a new scene from ``stamp`` on, so perception estimates it afresh."""
+        self._episode_pub.publish(Header(stamp=stamp, frame_id=conv.TABLE_FRAME))
 
     def _publish_backgrounds(self) -> None:
         stamp = self.get_clock().now().to_msg()
