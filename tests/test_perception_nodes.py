@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import rclpy
+from geometry_msgs.msg import TwistStamped
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
@@ -301,13 +302,22 @@ def test_background_masks_without_names_through_the_graph(ros_context, estimator
     assert all(max(errors.values()) < 0.015 for errors in found.values()), found
 
 
+def _behind_in_x(scene: conv.SceneArrays, k: int, gap: float) -> np.ndarray:
+    """Where a pusher of 1 cm radius stands ``gap`` behind object ``k`` in -x, level with it."""
+    corners = np.array([[x, y, 0.0] for x in (scene.bbox_min[k, 0], scene.bbox_max[k, 0])
+                        for y in (scene.bbox_min[k, 1], scene.bbox_max[k, 1])])
+    reach = Rotation.from_quat(scene.poses[k, 3:]).apply(corners)[:, 0].min()
+    return np.array([scene.poses[k, 0] + reach - 0.01 - gap, scene.poses[k, 1]])
+
+
 def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context,
                                                                      estimator_command):
-    """The first-mask graph mode: camera_ingest sends masks with the first observation only;
-    the estimator estimates from them, then tracks by appearance alone over the bridge's
-    latched empty-table captures, under the light it estimated (the appendix's 50 x 3). The
-    mustard bottle moved 2 cm (the world reset to that arrangement) is followed to within
-    1.5 cm, a third of not moving at all, every object judged on the simulator."""
+    """The first-mask graph mode: camera_ingest sends masks with the first observation of an
+    episode only; the estimator estimates from them, then tracks by appearance alone over the
+    bridge's latched empty-table captures, under the light it estimated (the appendix's 50 x
+    3). A reset is a new episode: masks again and an estimate afresh; then one push moves the
+    mustard bottle about 2 cm, which appearance follows to within 1.5 cm, a third of not
+    moving at all, every object judged on the simulator."""
     context, domain_id = ros_context
     node = rclpy.create_node("first_mask_test", context=context)
     bridge = node_command("osf_sim_bridge", "pybullet_bridge", "seed:=3", "settle_steps:=240")
@@ -319,32 +329,47 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
     latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
                            "/osf/light": LightEstimate, "/osf/observation": Observation})
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
+    command = node.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
     with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
             NodeProcess(estimator, domain_id) as e:
         try:
-            first = latest.wait("/osf/scene", 150.0)
+            latest.wait("/osf/scene", 150.0)
             truth = conv.scene_to_arrays(latest.msgs["/sim/ground_truth"])
             assert conv.view_to_arrays(latest.msgs["/osf/observation"].views[0]).mask \
                 is not None
             latest.wait("/osf/light", 60.0)   # tracking by appearance needs the light
             moved = truth.poses.copy()
-            moved[1, :2] += (0.02, 0.0)
+            moved[1, :2] += (0.03, 0.0)        # a new episode, the bottle elsewhere
             request = ResetEpisode.Request(object_names=NAMES, object_poses=[
                 conv.array_to_pose(p) for p in moved])
-            request.pusher_position.x, request.pusher_position.y = truth.pusher_position[:2]
+            request.pusher_position.x, request.pusher_position.y = _behind_in_x(
+                replace(truth, poses=moved), 1, 0.0)
             answer = call(node, reset, request, 60.0)
             assert answer.success, answer.message
             spin_until(node, lambda: latest.msgs["/osf/scene"].header.stamp
-                       == answer.scene.header.stamp, 120.0, "the scene after the push")
+                       == answer.scene.header.stamp, 120.0, "the new episode's scene")
+            again = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
+            first = latest.msgs["/osf/scene"]
+            anew = position_errors(first, answer.scene)
+            command.publish(conv.planar_velocity_to_twist(   # 3 cm from its box's corner
+                np.array([0.03 * 240 / 50, 0.0]), node.get_clock().now().to_msg()))
+            spin_until(node, lambda: conv.scene_to_arrays(
+                latest.msgs["/sim/ground_truth"]).step == 1, 60.0, "the push")
+            pushed = latest.msgs["/sim/ground_truth"]
+            spin_until(node, lambda: latest.msgs["/osf/scene"].header.stamp
+                       == pushed.header.stamp, 120.0, "the scene after the push")
             observation = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
-            tracked = position_errors(latest.msgs["/osf/scene"], answer.scene)
-            still = position_errors(first, answer.scene)
+            tracked = position_errors(latest.msgs["/osf/scene"], pushed)
+            still = position_errors(first, pushed)
             assert all(p.proc.poll() is None for p in (b, i, e))
         finally:
             node.destroy_node()
         e.stop()
         log = e.output()
-    assert observation.mask is None          # after the first, no masks
+    assert again.mask is not None and observation.mask is None   # masks once an episode
+    assert "a new episode: its scene is estimated afresh" in log, log
+    assert max(anew.values()) < 0.01, anew
     assert "empty-table capture received" in log, log
+    assert still[NAMES[1]] > 0.012, still        # the push moved the bottle
     assert max(tracked.values()) < 0.015, (tracked, still)
     assert tracked[NAMES[1]] < still[NAMES[1]] / 3, (tracked, still)

@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from osf_interfaces.arrays import SceneArrays
-from osf_planner.episode import STOP, EpisodeSettings, PushEpisode, PusherTrack
+from osf_planner.episode import (
+    STOP,
+    EpisodeSettings,
+    PushEpisode,
+    PusherTrack,
+    WorldStatus,
+)
 from osf_planner.push_planner import PlanningError
 
 NAMES = ["a", "b"]
@@ -34,11 +40,11 @@ class Recorder:
         return np.array([0.1, 0.0])
 
 
-def episode(timing="lockstep", max_steps=10, policy=None, **settings):
+def episode(timing="lockstep", max_steps=10, policy=None, world=None, **settings):
     track = PusherTrack()
     policy = policy or Recorder()
     ep = PushEpisode(GOAL, max_steps, 0.0, policy, track,
-                     EpisodeSettings(timing=timing, **settings))
+                     EpisodeSettings(timing=timing, **settings), world)
     return ep, track, policy
 
 
@@ -183,3 +189,47 @@ def test_bad_settings_and_pusher_states_are_refused():
         EpisodeSettings(resend_after=0)
     with pytest.raises(ValueError, match="NaN"):
         PusherTrack().add([np.nan, 0, 0], 0.0, 0.0)
+
+
+@pytest.mark.parametrize("timing", ["lockstep", "continuous"])
+def test_nothing_is_sent_until_the_pusher_is_ready_then_the_waiting_scene_is_planned(timing):
+    """An arm still on its way to the ready pose refuses commands: none is planned or sent
+    (not even continuous timing's stop for a stale scene), and the scene waits for it."""
+    world = WorldStatus()
+    world.update("moving", "moving to the ready pose", 0)
+    ep, track, policy = episode(timing, world=world)
+    track.add([0.0, -0.1, 0.01], stamp=1.0, now=1.0)
+    assert ep.on_scene(scene(0.0), stamp=1.0, now=1.0) is None
+    assert ep.on_tick(now=5.0) is None and ep.steps == 0 and not policy.calls
+    world.update("ready", "the move is done", 0)
+    np.testing.assert_array_equal(ep.on_world(now=1.1), [0.1, 0.0])
+    assert ep.steps == 1 and not ep.done
+
+
+def test_a_refused_command_ends_the_episode_uncounted_with_the_worlds_reason():
+    world = WorldStatus()
+    world.update("ready", "", 3)                     # refusals before this episode
+    ep, track, _ = episode(world=world)
+    assert ep.on_world(now=0.5) is None and not ep.done
+    track.add([0.0, -0.1, 0.01], stamp=1.0, now=1.0)
+    ep.on_scene(scene(0.0), stamp=1.0, now=1.0)
+    assert ep.steps == 1
+    world.update("ready", "command refused: joint states are stale", 4)
+    ep.on_world(now=1.2)
+    assert ep.done and not ep.success and ep.steps == 0
+    assert ep.message == "the world refused a command: command refused: joint states are stale"
+
+
+def test_a_halted_pusher_ends_the_episode_with_its_reason_even_before_it_starts():
+    world = WorldStatus()
+    ep, track, _ = episode("continuous", world=world)
+    track.add([0.0, -0.1, 0.01], stamp=1.0, now=1.0)
+    ep.on_scene(scene(0.0), stamp=1.0, now=1.0)
+    world.update("stopped", "the pusher is 66 mm from where it was sent (blocked?)", 0)
+    np.testing.assert_array_equal(ep.on_world(now=1.5), STOP)
+    assert ep.done and not ep.success and ep.steps == 1
+    assert ep.message == ("the pusher is stopped: the pusher is 66 mm from where it was sent "
+                          "(blocked?)")
+    late, _, _ = episode(world=world)                # started while halted
+    late.on_world(now=2.0)
+    assert late.done and "stopped" in late.message

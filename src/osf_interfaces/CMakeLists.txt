@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ObjectState.msg"
   "msg/SceneState.msg"
   "msg/MaskLabels.msg"
+  "msg/PusherStatus.msg"
   "srv/ResetEpisode.srv"
   "srv/EstimateLight.srv"
   "srv/SetGoalFromImage.srv"

@@ -14,6 +14,11 @@ reset, or an estimator still catching up) and is not planned from.
 In continuous mode (the real rig) the world runs on: a scene or pusher state older than its
 timeout stops the pusher until fresh ones arrive.
 
+The world says what it does with the commands (``WorldStatus``, the driver's or the bridge's
+/pusher/status): while its pusher is not ready (an arm on its way to the ready pose) nothing is
+planned or sent; a halted pusher or a refused command ends the episode with the world's reason,
+the refused command not counted as an action. A world that never says is taken as ready.
+
 Scene and pusher state come from different nodes (the estimator, the world). A scene is paired
 with the pusher state of the same stamp (within ``stamp_tolerance``): in lock-step the world
 stamps both alike, and the episode waits for the matching pusher state; in continuous mode,
@@ -84,18 +89,41 @@ class PusherTrack:
         return self._states[-1][2]
 
 
+@dataclass
+class WorldStatus:
+    """The world's latest /pusher/status; ``known`` once one came."""
+
+    known: bool = False
+    state: str = "ready"
+    reason: str = ""
+    refused: int = 0
+
+    def update(self, state: str, reason: str, refused: int) -> None:
+        self.known, self.state, self.reason, self.refused = True, state, reason, int(refused)
+
+    @property
+    def ready(self) -> bool:
+        return self.state == "ready"
+
+
+HALTED = ("stopped", "asleep")
+
+
 class PushEpisode:
     """One push-to-goal run: feed it ``on_scene``, ``on_pusher`` and ``on_tick``; each returns
     the command to publish now (or None). ``done`` once finished; ``success``, ``message``,
     ``steps`` and ``errors`` (per object, on the latest scene) say how it went."""
 
     def __init__(self, goal: SceneArrays, max_steps: int, tolerance: float, policy: Policy,
-                 pusher: PusherTrack, settings: EpisodeSettings | None = None):
+                 pusher: PusherTrack, settings: EpisodeSettings | None = None,
+                 world: WorldStatus | None = None):
         if max_steps < 1:
             raise ValueError(f"an episode needs at least one action, got max_steps={max_steps}")
         self.goal, self.max_steps, self.tolerance = goal, max_steps, tolerance
         self.policy, self.pusher = policy, pusher
         self.settings = settings or EpisodeSettings()
+        self.world = world or WorldStatus()
+        self._refused_before = self.world.refused   # refusals of earlier episodes
         self.steps = 0
         self.resent = 0
         self.done = False
@@ -134,6 +162,20 @@ class PushEpisode:
         self._pending = (scene, stamp)
         return self._try_step(now)
 
+    def on_world(self, now: float) -> np.ndarray | None:
+        """After the node updated ``world`` (and when the episode starts): a halted pusher or
+        a refused command ends the episode; a pusher now ready takes the waiting scene."""
+        w = self.world
+        if self.done or not w.known:
+            return None
+        if w.refused > self._refused_before:
+            self._refused_before = w.refused
+            self.steps = max(0, self.steps - 1)      # the refused one was no action
+            return self.finish(False, f"the world refused a command: {w.reason}")
+        if w.state in HALTED:
+            return self.finish(False, f"the pusher is {w.state}: {w.reason}")
+        return self.on_pusher(now)
+
     def on_pusher(self, now: float) -> np.ndarray | None:
         """After the node added a pusher state to the track: a waiting scene may now go."""
         return None if self.done or self._pending is None else self._try_step(now)
@@ -141,8 +183,8 @@ class PushEpisode:
     def on_tick(self, now: float) -> np.ndarray | None:
         """Continuous mode: stop the pusher while the scene is stale (repeated each
         scene_timeout, in case one stop is lost). Lock-step: only a lost command, again."""
-        if self.done:
-            return None
+        if self.done or not self.world.ready:
+            return None                      # a pusher not taking commands: nothing to send
         if self.lockstep:
             return self._resend(now)
         if now - self._scene_seen <= self.settings.scene_timeout:
@@ -176,6 +218,8 @@ class PushEpisode:
         return self.pusher.latest(now, s.pusher_timeout)
 
     def _try_step(self, now: float) -> np.ndarray | None:
+        if not self.world.ready:
+            return None                      # kept pending until the pusher is ready
         scene, stamp = self._pending
         if self.lockstep and self.pusher.newest_stamp() > stamp + self.settings.stamp_tolerance:
             self._pending = None             # the world has moved on (or was reset) since

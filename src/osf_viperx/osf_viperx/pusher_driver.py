@@ -114,6 +114,7 @@ class PusherDriver:
         self.config = config or DriverConfig()
         self.log = log
         self.state = WAITING
+        self.reason = "no joint state from the arm yet"   # why it is in that state
         self._plans: list[JointPath] = []  # the plan, and those in force shortly before it
         self.measured: np.ndarray | None = None
         self.measured_time = -math.inf
@@ -177,9 +178,9 @@ class PusherDriver:
             planned, _ = self._plan_at(now - lag).sample(now - lag)
             err = float(np.linalg.norm(self.kin.tip(q) - self.kin.tip(planned)))
             if err > self.config.max_tracking_error:
-                self.log("error", f"the pusher is {err * 1000:.0f} mm from where it was sent "
-                                  "(blocked?): halting the arm")
-                return self._halt(now, measured=True)
+                why = f"the pusher is {err * 1000:.0f} mm from where it was sent (blocked?)"
+                self.log("error", f"{why}: halting the arm")
+                return self._halt(now, why, measured=True)
         return None
 
     @property
@@ -241,7 +242,7 @@ class PusherDriver:
         if (abs(tip[2] - self.config.push_height) < 0.002 and self.kin.tilt(q0) < 0.01
                 and x0 <= tip[0] <= x1 and y0 <= tip[1] <= y1):
             self.plan = JointPath.hold(q0, now)
-            self.state = READY
+            self.state, self.reason = READY, "resumed"
             self.log("info", "resumed: taking commands")
             return self.plan
         if self.state == ASLEEP:
@@ -255,23 +256,23 @@ class PusherDriver:
         times, qs = self._to_sleep(now, self._planned_q(now))
         return self._begin(JointPath(times, qs), ASLEEP, "moving to the sleep pose")
 
-    def stop(self, now: float) -> JointPath:
+    def stop(self, now: float, reason: str = "stop requested") -> JointPath:
         """Halt where the arm is told to be now, and refuse commands until resumed."""
-        self.log("warning", "stop requested: holding the arm")
-        return self._halt(now)
+        self.log("warning", f"{reason}: holding the arm")
+        return self._halt(now, reason)
 
     def _begin(self, path: JointPath, after: str, what: str) -> JointPath:
         self.plan = self._checked(path)
         self._motion_start = path.start
-        self.state, self._after_move = MOVING, after
+        self.state, self._after_move, self.reason = MOVING, after, what
         self._command_time = -math.inf
         self.log("info", f"{what} ({path.end - path.start:.1f} s)")
         return self.plan
 
-    def _halt(self, now: float, measured: bool = False) -> JointPath:
+    def _halt(self, now: float, reason: str, measured: bool = False) -> JointPath:
         q = self.measured if measured and self.measured is not None else self._planned_q(now)
         self.plan = JointPath.hold(q, now)
-        self.state = STOPPED
+        self.state, self.reason = STOPPED, reason
         self._command_time = -math.inf
         return self.plan
 
@@ -350,8 +351,9 @@ class PusherDriver:
         return _then(lift, self._sleep_to_ready(lift[0][-1], lift[1][-1]))
 
     # --- commands --------------------------------------------------------------------------
-    def command(self, velocity, now: float) -> JointPath:
-        """A planar tip velocity (vx, vy) in the table frame, m/s; returns the path to send."""
+    def command(self, velocity, now: float) -> JointPath | None:
+        """A planar tip velocity (vx, vy) in the table frame, m/s; returns the path to send
+        (None: a stop while not pushing, nothing to send)."""
         v = np.asarray(velocity, dtype=float).reshape(-1)
         cfg = self.config
         if v.shape != (2,) or not np.all(np.isfinite(v)):
@@ -361,6 +363,8 @@ class PusherDriver:
             raise CommandRefused(f"pusher velocity {speed:.3f} m/s is over the "
                                  f"{cfg.max_speed} m/s limit")
         if self.state != READY:
+            if speed == 0.0:
+                return None   # a stop: the arm is not pushing, so there is nothing to refuse
             raise CommandRefused(f"the arm is {self.state}, not ready for pushing")
         if now - self.measured_time > cfg.joint_state_timeout:
             raise CommandRefused("joint states are stale")
@@ -416,12 +420,13 @@ class PusherDriver:
         extends the path of a fresh command; returns a path to send, if any."""
         cfg = self.config
         if self.state == MOVING and self.plan is not None and now >= self.plan.end:
-            self.state = self._after_move
+            self.state, self.reason = self._after_move, "the move is done"
             self.log("info", f"the arm is {self.state}")
         if self.state in (MOVING, READY) and now - self.measured_time > cfg.joint_state_timeout:
-            self.log("error", f"no joint state for {cfg.joint_state_timeout} s: halting the arm")
+            why = f"no joint state for {cfg.joint_state_timeout} s"
+            self.log("error", f"{why}: halting the arm")
             self._halted_for_staleness = True
-            return self._halt(now)
+            return self._halt(now, why)
         if cfg.mode != "continuous" or self.state != READY:
             return None
         expiry = self._command_time + cfg.command_timeout

@@ -28,6 +28,7 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 
 from osf_common.cache import default_cache_dir
 from osf_common.nodes.parameters import declare_settings
@@ -35,8 +36,8 @@ from osf_common.nodes.runner import run_node
 from osf_common.task import EPISODE_ACTIONS
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
-from osf_interfaces.msg import SceneState
-from osf_planner.episode import EpisodeSettings, PushEpisode, PusherTrack
+from osf_interfaces.msg import PusherStatus, SceneState
+from osf_planner.episode import EpisodeSettings, PushEpisode, PusherTrack, WorldStatus
 from osf_planner.mppi import MPPIConfig, samples_for
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
 from osf_planner.propnet.rotations import rotation_between
@@ -148,6 +149,7 @@ class Planner(Node):
         self.scene_stamp = -math.inf
         self.scene_time = -math.inf
         self.pusher = PusherTrack()
+        self.world = WorldStatus()
         self.episode: PushEpisode | None = None
         self.episode_done = threading.Event()
         self._stale_said = False
@@ -163,6 +165,8 @@ class Planner(Node):
                                  callback_group=self._group)
         self.create_subscription(SceneState, "/osf/goal", self._on_goal_topic, 10,
                                  callback_group=self._group)
+        self.create_subscription(PusherStatus, "/pusher/status", self._on_status, QoSProfile(
+            depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL), callback_group=self._group)
         self.create_timer(0.1, self._watchdog, callback_group=self._group)
         self._server = ActionServer(self, PushToGoal, "/osf/push_to_goal", self._execute,
                                     goal_callback=lambda _: GoalResponse.ACCEPT,
@@ -239,6 +243,9 @@ class Planner(Node):
         stamp = conv.time_to_seconds(msg.header.stamp)
         self._inbox.put(("pusher", (position, stamp), time.monotonic()))
 
+    def _on_status(self, msg: PusherStatus) -> None:
+        self._inbox.put(("status", (msg.state, msg.reason, msg.refused), time.monotonic()))
+
     def _watchdog(self) -> None:
         self._inbox.put(("tick", None, time.monotonic()))
 
@@ -285,6 +292,8 @@ class Planner(Node):
         if latest is not None:
             (scene, stamp), when = latest
             self._command(ep.on_scene(scene, stamp, when))
+        if any(kind == "status" for kind, _, _ in events):
+            self._command(ep.on_world(now))
         if any(kind == "pusher" for kind, _, _ in events):
             self._command(ep.on_pusher(now))
         self._command(ep.on_tick(now))
@@ -297,6 +306,8 @@ class Planner(Node):
         for kind, data, when in events:
             if kind == "pusher":
                 self.pusher.add(*data, when)
+            elif kind == "status":
+                self._world_said(*data)
             elif kind == "start":
                 self._start(*data)
             elif kind == "cancel" and data is self.episode:
@@ -306,6 +317,11 @@ class Planner(Node):
         if latest is not None:
             (self.scene, self.scene_stamp), self.scene_time = latest
         return latest
+
+    def _world_said(self, state: str, reason: str, refused: int) -> None:
+        if (state, reason) != (self.world.state, self.world.reason):
+            self.get_logger().info(f"the pusher is {state}" + (f": {reason}" if reason else ""))
+        self.world.update(state, reason, refused)
 
     def _say_staleness(self, ep: PushEpisode) -> None:
         waiting = ep.waiting(time.monotonic())
@@ -368,7 +384,7 @@ class Planner(Node):
                 self._command(self.episode.finish(False, "replaced by a new goal"))
             max_steps = max_steps or self.settings.episode_actions
             episode = PushEpisode(goal, max_steps, tolerance, self._policy(goal, max_steps),
-                                  self.pusher, self.timing)
+                                  self.pusher, self.timing, self.world)
         except (PlanningError, ValueError) as err:
             self.get_logger().error(f"ignoring goal: {err}")
             if reply is not None:
@@ -380,6 +396,9 @@ class Planner(Node):
         self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
                                f"{max_steps} actions")
         now = time.monotonic()
+        self._command(episode.on_world(now))   # a pusher halted already ends it here
+        if episode.done:
+            return
         if self.scene is not None and (self.timing.timing == "lockstep" or
                                        now - self.scene_time <= self.timing.scene_timeout):
             self._command(episode.on_scene(self.scene, self.scene_stamp, self.scene_time))

@@ -42,7 +42,7 @@ from osf_common.share import installed_file
 from osf_common.task import TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
-from osf_interfaces.msg import MaskLabels, SceneState
+from osf_interfaces.msg import MaskLabels, PusherStatus, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.camera_process import CameraProcessError
@@ -155,8 +155,11 @@ class PyBulletBridge(Node):
         self._truth_pub = self.create_publisher(SceneState, "/sim/ground_truth", 10)
         self._episode_pub = self.create_publisher(Header, "/osf/episode", latched)
         self._pusher_pub = self._joints_pub = None
+        self._refused = 0
         if arm is None:
             self._pusher_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
+            self._status_pub = self.create_publisher(PusherStatus, "/pusher/status", latched)
+            self._status("ready", "")
             self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
         else:  # the robot's side of ros2_control; the viperx_driver does the rest
             self._joints_pub = self.create_publisher(JointState, f"/{s.robot_name}/joint_states",
@@ -222,6 +225,7 @@ class PyBulletBridge(Node):
             v, not_planar = conv.twist_to_planar_velocity(msg)
         except conv.ConversionError as err:
             self.get_logger().warning(f"pusher command refused: {err}")
+            self._status("ready", f"command refused: {err}", refused=True)
             return
         if not_planar:
             self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
@@ -235,6 +239,7 @@ class PyBulletBridge(Node):
                 self.rig.act(v)
             except ValueError as err:  # the world's own check; never take the node down
                 self.get_logger().error(f"pusher command refused: {err}")
+                self._status("ready", f"command refused: {err}", refused=True)
                 return
             self._publish_observation()
         else:
@@ -284,6 +289,13 @@ class PyBulletBridge(Node):
     def _republish_if_idle(self) -> None:
         if time.monotonic() - self._published >= self.settings.republish_period:
             self._publish_observation(self._stamp)
+
+    def _status(self, state: str, reason: str, refused: bool = False) -> None:
+        """The floating pusher's /pusher/status: always ready; each refused command counted."""
+        self._refused += int(refused)
+        msg = PusherStatus(state=state, reason=reason, refused=self._refused)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
 
     def _new_episode(self, stamp) -> None:
         """Latched: a new scene from ``stamp`` on, so perception estimates it afresh."""

@@ -10,7 +10,9 @@ default workspace that move takes at most 5.8 s at the default transit_speed, an
 capped by ``park_timeout`` (10 s), so a stopped node exits within about that plus a second,
 loaded machine or not (the wait is on the clock, not on callbacks). Bad commands are refused
 with a logged reason, malformed joint states are ignored with a warning, and the node keeps
-serving; ~/stop halts the arm and refuses commands until ~/resume; ~/sleep parks it.
+serving; ~/stop halts the arm and refuses commands until ~/resume; ~/sleep parks it. Its
+state, the reason for it and every refused command go out latched on /pusher/status, so the
+planner ends an episode the arm no longer executes instead of counting refused commands.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dataclasses import dataclass, replace
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -31,6 +34,7 @@ from osf_common.nodes.runner import run_node
 from osf_common.share import installed_file
 from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError
+from osf_interfaces.msg import PusherStatus
 from osf_viperx.joint_trajectory import JointPath
 from osf_viperx.pusher_driver import (
     ASLEEP,
@@ -121,6 +125,9 @@ class ViperXDriver(Node):
             10)
         self.state_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
         self.body_pub = self.create_publisher(MarkerArray, "/pusher/body", 10)
+        self.status_pub = self.create_publisher(PusherStatus, "/pusher/status", QoSProfile(
+            depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
+        self._refused, self._reported = 0, None
         self.create_subscription(JointState, s.joint_states_topic or f"/{robot}/joint_states",
                                  self._on_joint_state, 10)
         self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
@@ -183,15 +190,31 @@ class ViperXDriver(Node):
             self._send(self.driver.command(v, time.monotonic()))
         except (conv.ConversionError, CommandRefused) as err:
             self.get_logger().warning(f"command refused: {err}", throttle_duration_sec=1.0)
+            self._report(refused=f"command refused: {err}")
         except DriverError as err:
             self.get_logger().error(f"command not executed: {err}")
+            self._report(refused=f"command not executed: {err}")
 
     def _on_tick(self) -> None:
         try:
             self._send(self.driver.tick(time.monotonic()))
         except DriverError as err:
             self.get_logger().error(f"{err}: halting the arm")
-            self._send(self.driver.stop(time.monotonic()))
+            self._send(self.driver.stop(time.monotonic(), str(err)))
+        self._report()
+
+    def _report(self, refused: str | None = None) -> None:
+        """/pusher/status when the state or its reason changed, or a command was refused."""
+        if refused is not None:
+            self._refused += 1
+        reason = refused or self.driver.reason
+        now = (self.driver.state, reason, self._refused)
+        if now == self._reported:
+            return
+        self._reported = now
+        msg = PusherStatus(state=self.driver.state, reason=reason, refused=self._refused)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.status_pub.publish(msg)
 
     def _try(self, make_path, what: str) -> bool:
         try:
