@@ -69,6 +69,8 @@ class CameraProcess:
         self._process.start()
         child.close()
         self.busy = False
+        self._loads = 0          # scenes sent whose answer has not been read
+        self._discard = False    # the frame in flight shows a scene since replaced
 
     def _send(self, message) -> None:
         try:
@@ -91,14 +93,14 @@ class CameraProcess:
             raise CameraProcessError(f"the camera process failed:\n{payload}")
         return kind, payload
 
-    def load(self, names: list[str], poses: np.ndarray, pusher_xy, timeout: float = 60.0):
-        """The episode's objects (and pusher), as the world was just reset with them."""
-        self.frames(timeout)   # a frame of the old scene still in flight is dropped
+    def load(self, names: list[str], poses: np.ndarray, pusher_xy) -> None:
+        """The episode's objects (and pusher), as the world was just reset with them. Not
+        waited for (the world's clock runs on meanwhile): a frame of the old scene still in
+        flight is dropped, and the next request renders the new scene."""
         self._send(("scene", (list(names), np.asarray(poses, dtype=float),
-                                   None if pusher_xy is None else np.asarray(pusher_xy))))
-        if self._reply(timeout) is None:
-            raise CameraProcessError(f"the camera process did not load the scene in "
-                                     f"{timeout} s")
+                              None if pusher_xy is None else np.asarray(pusher_xy))))
+        self._loads += 1
+        self._discard = self.busy
 
     def request(self, snapshot: Snapshot) -> None:
         if self.busy:
@@ -111,12 +113,19 @@ class CameraProcess:
         else None."""
         if not self.busy:
             return None
-        reply = self._reply(timeout)
-        if reply is None:
-            return None
-        self.busy = False
-        return [(cam, Render(rgb, labels, None))
-                for cam, (rgb, labels) in zip(self.cameras, reply[1], strict=True)]
+        while True:
+            reply = self._reply(timeout)
+            if reply is None:
+                return None
+            if reply[0] == "ok":      # a scene loaded; the frame comes after it
+                self._loads -= 1
+                continue
+            self.busy = False
+            if self._discard:
+                self._discard = False
+                return None
+            return [(cam, Render(rgb, labels, None))
+                    for cam, (rgb, labels) in zip(self.cameras, reply[1], strict=True)]
 
     def close(self) -> None:
         if self._process.is_alive():

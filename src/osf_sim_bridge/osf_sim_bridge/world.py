@@ -96,7 +96,7 @@ class World:
         self._active_steps = 0  # physics steps since the reset's settling
         self._decals: list[tuple[Path, Path, np.ndarray]] = []
         self._files: tempfile.TemporaryDirectory | None = None
-        self.time = 0.0  # simulated seconds since the world was made; never goes back
+        self.time = 0.0  # simulated seconds of episodes since the world was made
         self.arm_mount = arm
         self.arm: SimArm | None = None
         self.arm_controller = None if arm is None else TrajectoryFollower(JOINT_NAMES,
@@ -146,8 +146,10 @@ class World:
             self._pusher = self._build_pusher(np.asarray(pusher_xy, dtype=float))
         for decal in self._decals:
             self._build_decal(*decal)
+        started = self.time   # settling is before the episode: the arm's clock does not run
         for _ in range(cfg.settle_steps if settle_steps is None else settle_steps):
             self._physics_step(np.zeros(2))
+        self.time = started
         self._active_steps = 0
 
     def _build_table(self) -> int:

@@ -213,7 +213,10 @@ class PyBulletBridge(Node):
         self._command, self._command_time = np.zeros(2), -math.inf
         stamp = self._publish_observation()
         self._new_episode(stamp)
-        self._last_tick = time.monotonic()
+        if self.settings.mode == "lockstep":
+            self._last_tick = time.monotonic()
+        # Continuous: the world's clock runs on through a reset (the next tick catches up),
+        # or an arm's trajectory in flight would lag the driver's plan by the reset's time.
         response.success, response.message = True, (
             "episode reset to the given arrangement" if request.object_poses
             else f"episode reset with seed {request.seed}")
