@@ -318,6 +318,9 @@ class PyBulletBridge(Node):
         if self._apart is not None:
             state, snapshot = self.rig.snapshot()
             self._publish_state(state, stamp)
+            if self._apart.busy:       # a frame in flight (dropped after a reset): next tick
+                self._requested = -math.inf
+                return stamp
             self._requested = time.monotonic()
             self._frame_stamp, self._frame_labels = stamp, list(state.names)
             self._apart.request(snapshot)
