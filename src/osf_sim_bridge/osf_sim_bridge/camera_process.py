@@ -69,7 +69,6 @@ class CameraProcess:
         self._process.start()
         child.close()
         self.busy = False
-        self._loads = 0          # scenes sent whose answer has not been read
         self._discard = False    # the frame in flight shows a scene since replaced
 
     def _send(self, message) -> None:
@@ -99,7 +98,6 @@ class CameraProcess:
         flight is dropped, and the next request renders the new scene."""
         self._send(("scene", (list(names), np.asarray(poses, dtype=float),
                               None if pusher_xy is None else np.asarray(pusher_xy))))
-        self._loads += 1
         self._discard = self.busy
 
     def request(self, snapshot: Snapshot) -> None:
@@ -118,7 +116,6 @@ class CameraProcess:
             if reply is None:
                 return None
             if reply[0] == "ok":      # a scene loaded; the frame comes after it
-                self._loads -= 1
                 continue
             self.busy = False
             if self._discard:

@@ -159,7 +159,7 @@ class PyBulletBridge(Node):
         if arm is None:
             self._pusher_pub = self.create_publisher(PointStamped, "/pusher/state", 10)
             self._status_pub = self.create_publisher(PusherStatus, "/pusher/status", latched)
-            self._status("ready", "")
+            self._status("")
             self.create_subscription(TwistStamped, "/pusher/cmd_vel", self._on_command, 10)
         else:  # the robot's side of ros2_control; the viperx_driver does the rest
             self._joints_pub = self.create_publisher(JointState, f"/{s.robot_name}/joint_states",
@@ -228,7 +228,7 @@ class PyBulletBridge(Node):
             v, not_planar = conv.twist_to_planar_velocity(msg)
         except conv.ConversionError as err:
             self.get_logger().warning(f"pusher command refused: {err}")
-            self._status("ready", f"command refused: {err}", refused=True)
+            self._status(f"command refused: {err}", refused=True)
             return
         if not_planar:
             self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
@@ -242,7 +242,7 @@ class PyBulletBridge(Node):
                 self.rig.act(v)
             except ValueError as err:  # the world's own check; never take the node down
                 self.get_logger().error(f"pusher command refused: {err}")
-                self._status("ready", f"command refused: {err}", refused=True)
+                self._status(f"command refused: {err}", refused=True)
                 return
             self._publish_observation()
         else:
@@ -293,10 +293,10 @@ class PyBulletBridge(Node):
         if time.monotonic() - self._published >= self.settings.republish_period:
             self._publish_observation(self._stamp)
 
-    def _status(self, state: str, reason: str, refused: bool = False) -> None:
+    def _status(self, reason: str, refused: bool = False) -> None:
         """The floating pusher's /pusher/status: always ready; each refused command counted."""
         self._refused += int(refused)
-        msg = PusherStatus(state=state, reason=reason, refused=self._refused)
+        msg = PusherStatus(state="ready", reason=reason, refused=self._refused)
         msg.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(msg)
 
