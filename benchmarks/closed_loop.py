@@ -12,8 +12,19 @@ reset to a given arrangement, 50 actions, the error measured on the simulator's 
   appendix), 10 trials each;
 - ``other_objects``, ``other_objects_ground_truth``: three catalogue objects other than the
   task's, the bowl and the plate (thin, concave) among them (OTHER_OBJECTS), through the
-  perception and the ground-truth graphs, 10 trials each: nothing is tuned to the task's three.
+  perception and the ground-truth graphs, 10 trials each: nothing is tuned to the task's three;
+- the settings a real rig and the paper use (issue 46), on the same trials as ``perception``:
+  ``first_mask`` (``sim_first_mask.yaml``: masks in the first frame only, the appendix's
+  setting), ``unlabelled`` (``sim_unlabelled.yaml``: background masks), ``continuous`` (the
+  perception graph with the floating pusher and the planner in continuous timing), ``sim_arm``
+  (``sim_arm_perception.yaml``: the simulated ViperX 300) and ``real_rig_sim``
+  (``sim_real_rig.yaml``: real_rig.yaml's graph, calibrated at start).
 
+Per mode: ``success_within_2cm`` (the share of trials ending with every object within 2 cm of
+its goal), ``stale_scenes`` (gaps between the planner's scenes longer than its 1 s
+scene_timeout, over all trials), ``arm_halts`` (the pusher reported stopped on /pusher/status)
+and ``stalled_episodes`` (episodes that ended short of their actions, or not at all).
+In continuous timing an action's time is the episode's time over its actions.
 Time per action is split, on this client's clock, into render (command seen -> the world's new
 pusher state), ingest (-> its observation), estimate (-> the scene of that state) and plan (->
 the next command). Every trial is saved under the cache as it ends, keyed by a digest of the
@@ -41,6 +52,7 @@ from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import Point, PointStamped, TwistStamped
 from rclpy.action import ActionClient
 from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile
 from tqdm import tqdm
 
 from osf_bringup.graph import GraphFile
@@ -53,7 +65,7 @@ from osf_common.share import installed_file
 from osf_common.task import EPISODE_ACTIONS, TASK_OBJECTS
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
-from osf_interfaces.msg import Observation, SceneState
+from osf_interfaces.msg import Observation, PusherStatus, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError
 from osf_perception.kiloosf.model import model_path as kiloosf_path
@@ -69,7 +81,13 @@ ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STAT
 FOURTH_OBJECT = "004_sugar_box"
 OTHER_OBJECTS = ["024_bowl", "029_plate", "004_sugar_box"]
 MODES = ("perception", "ground_truth", "open_loop", "objects_2", "objects_4", "other_objects",
-         "other_objects_ground_truth")
+         "other_objects_ground_truth", "first_mask", "unlabelled", "continuous", "sim_arm",
+         "real_rig_sim")
+GRAPHS = {"first_mask": "sim_first_mask.yaml", "unlabelled": "sim_unlabelled.yaml",
+          "continuous": "sim_perception.yaml", "sim_arm": "sim_arm_perception.yaml",
+          "real_rig_sim": "sim_real_rig.yaml"}
+CONTINUOUS_MODES = ("continuous", "sim_arm", "real_rig_sim")
+SCENE_TIMEOUT = 1.0   # the planner's, s
 GROUND_TRUTH_MODES = ("ground_truth", "other_objects_ground_truth")
 OTHER_MODES = ("objects_2", "objects_4", "other_objects", "other_objects_ground_truth")
 
@@ -81,9 +99,9 @@ def mode_objects(mode: str) -> list[str]:
             "other_objects_ground_truth": OTHER_OBJECTS}.get(mode, list(TASK_OBJECTS))
 
 
-# What the benchmark's graphs run: every package but the arm's driver, and of the bringup only
+# What the benchmark's graphs run: every package, and of the bringup only
 # the runner, the trials and the graph files (not push_demo nor its shipped weights).
-NOT_RUN = ("src/osf_viperx/", "src/osf_bringup/osf_bringup/nodes/",
+NOT_RUN = ("src/osf_bringup/osf_bringup/nodes/",
            "src/osf_bringup/osf_bringup/demo.py", "src/osf_bringup/osf_bringup/weights.py")
 
 
@@ -108,8 +126,15 @@ class Client(Node):
         self._note(PointStamped, "/pusher/state", "state")
         self._note(Observation, "/osf/observation", "observation")
         self._note(SceneState, "/osf/scene", "scene")
+        self.halts: list[float] = []          # when the pusher reported itself stopped
+        self.create_subscription(PusherStatus, "/pusher/status", self._on_status, QoSProfile(
+            depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL))
         self.reset_client = self.create_client(ResetEpisode, "/sim/reset_episode")
         self.action = ActionClient(self, PushToGoal, "/osf/push_to_goal")
+
+    def _on_status(self, msg: PusherStatus) -> None:
+        if msg.state == "stopped":
+            self.halts.append(time.monotonic())
 
     def _note(self, msg_type, topic, kind):
         def callback(msg):
@@ -136,13 +161,20 @@ class Client(Node):
         stamp = conv.time_to_seconds(answer.scene.header.stamp)
         return answer.scene, stamp
 
-    def push(self, goal: conv.SceneArrays, actions: int, launcher) -> PushToGoal.Result:
+    def push(self, goal: conv.SceneArrays, actions: int, launcher,
+             timeout: float) -> PushToGoal.Result | None:
+        """The episode's result; None when it did not end within ``timeout`` (cancelled)."""
         handle = replies.send_goal(self, self.action, PushToGoal.Goal(
             goal=conv.arrays_to_scene(goal), max_steps=actions), timeout=60)
         if not handle.accepted:
             raise RuntimeError("the planner rejected the goal")
-        self.spin_until(lambda: handle.status in ENDED, 60 * actions, "end of the episode",
-                        launcher)
+        try:
+            self.spin_until(lambda: handle.status in ENDED, timeout, "end of the episode",
+                            launcher)
+        except TimeoutError:
+            handle.cancel_goal_async()
+            self.spin_until(lambda: handle.status in ENDED, 60, "the cancel", launcher)
+            return None
         return replies.action_result(self, handle, timeout=60).result
 
 
@@ -173,7 +205,7 @@ def stage_seconds(events, since: float) -> dict[str, list[float]]:
 
 def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
     perception = mode not in GROUND_TRUTH_MODES
-    graph = "sim_perception.yaml" if perception else "sim_ground_truth.yaml"
+    graph = GRAPHS.get(mode, "sim_perception.yaml" if perception else "sim_ground_truth.yaml")
     planner = {"model_path": str(model_path(cache, args.dynamics)), "seed": 0,
                "samples": samples_for(len(names)),
                "mode": "open_loop" if mode == "open_loop" else "closed_loop"}
@@ -182,6 +214,14 @@ def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
     overrides = {"bridge": {"objects": names}, "planner": planner}
     if perception:
         overrides["estimator"] = {"objects": names, "preset": args.kiloosf, "state_file": ""}
+    if mode == "continuous":
+        overrides["bridge"]["mode"] = "continuous"
+        planner["timing"] = "continuous"
+    if mode == "real_rig_sim":   # the calibration goes to the store, not the working folder
+        rig = logs.parent / "sim_rig"
+        overrides["bridge"]["calibration_shoot"] = str(rig / "board")
+        overrides["calibrator"] = {"image_folder": str(rig / "board"),
+                                   "output_file": str(rig / "rig.yaml")}
     launcher = Launcher(GraphFile.load(installed_file("osf_bringup", "graphs/" + graph),
                                        overrides), logs,
                         env={"ROS_DOMAIN_ID": str(args.domain_id)})
@@ -208,7 +248,8 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
                               and client.action.server_is_ready(), 300, "graph", launcher)
             for seed in tqdm(todo, desc=mode, unit="trial"):
                 record = run_trial(client, launcher, names, seed, *tasks[seed], args.actions,
-                                   perception=perception)
+                                   perception=perception,
+                                   continuous=mode in CONTINUOUS_MODES)
                 atomic_write_json(store / f"trial_{seed:03d}.json", record)
         finally:
             launcher.stop()
@@ -218,7 +259,7 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
 
 
 def run_trial(client: Client, launcher, names, seed, goal, start, pusher_xy, actions,
-              perception: bool) -> dict:
+              perception: bool, continuous: bool = False) -> dict:
     scene, stamp = client.place(names, start, pusher_xy, launcher)
     placed = conv.scene_to_arrays(scene)
     if perception:   # the estimate of the start state, before the clock of the episode runs
@@ -228,18 +269,32 @@ def run_trial(client: Client, launcher, names, seed, goal, start, pusher_xy, act
                           "estimate of the start scene", launcher)
         first_estimate = time.monotonic() - t0
     since = time.monotonic()
+    halts_before = len(client.halts)
     goal_scene = conv.SceneArrays(names, goal, placed.bbox_min, placed.bbox_max,
                                   np.ones(len(names)))
-    result = client.push(goal_scene, actions, launcher)
+    result = client.push(goal_scene, actions, launcher, timeout=max(300.0, 12.0 * actions))
     seconds = time.monotonic() - since
-    client.spin_until(lambda: client.truth and client.truth[-1].step >= placed.step
-                      + result.steps, 30, "the world's last state", launcher)
+    steps = 0 if result is None else int(result.steps)
+    if continuous:   # the world runs on: its state a moment after the last action
+        end_time = time.monotonic() + 1.0
+        client.spin_until(lambda: time.monotonic() > end_time, 5, "the world", launcher)
+    else:
+        client.spin_until(lambda: client.truth and client.truth[-1].step >= placed.step
+                          + steps, 30, "the world's last state", launcher)
     end = conv.scene_to_arrays(client.truth[-1])
     idx = [end.names.index(n) for n in names]
-    record = {"seed": seed, "objects": names, "steps": int(result.steps),
+    final = position_errors(end.poses[idx], goal)
+    scenes = sorted(r for k, _, r in client.events if k == "scene" and r >= since)
+    record = {"seed": seed, "objects": names, "steps": steps,
               "initial": float(position_errors(placed.poses, goal).mean()),
-              "final": float(position_errors(end.poses[idx], goal).mean()),
-              "seconds": seconds, "stages": stage_seconds(client.events, since)}
+              "final": float(final.mean()), "within_2cm": bool(np.all(final < 0.02)),
+              "seconds": seconds, "stages": stage_seconds(client.events, since),
+              "stale_scenes": int(sum(b - a > SCENE_TIMEOUT
+                                      for a, b in zip(scenes, scenes[1:], strict=False))),
+              "arm_halts": len(client.halts) - halts_before,
+              "stalled": result is None or steps < actions}
+    if continuous:
+        record["s_per_action"] = seconds / max(steps, 1)
     if perception:
         record["first_estimate_s"] = first_estimate
         record["trace"] = trace(client, names, stamp)
@@ -275,12 +330,18 @@ def standard_error(a: np.ndarray) -> float:
 def figures_of(records: list[dict]) -> dict:
     final = np.array([r["final"] for r in records])
     initial = np.array([r["initial"] for r in records])
-    actions = [t for r in records for t in r["stages"]["action"]]
+    actions = [r["s_per_action"] for r in records if "s_per_action" in r] or \
+        [t for r in records for t in r["stages"]["action"]]
     out = {"trials": len(records), "final_pos_err_m_mean": float(final.mean()),
            "final_pos_err_m_se": standard_error(final),
            "initial_pos_err_m_mean": float(initial.mean()),
            "initial_pos_err_m_se": standard_error(initial),
            "s_per_action_median": statistics.median(actions) if actions else None}
+    if all("within_2cm" in r for r in records):   # trials of the modes that count these
+        out["success_within_2cm"] = float(np.mean([r["within_2cm"] for r in records]))
+        for key, of in (("stale_scenes", "stale_scenes"), ("arm_halts", "arm_halts"),
+                        ("stalled_episodes", "stalled")):
+            out[key] = int(sum(r[of] for r in records))
     for stage in ("render", "ingest", "estimate", "plan"):
         values = [t for r in records for t in r["stages"][stage]]
         out[f"{stage}_s_median"] = statistics.median(values) if values else None

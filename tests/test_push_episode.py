@@ -33,11 +33,23 @@ class Recorder:
         self.calls = []
         self.error = error
 
-    def __call__(self, poses, pusher, lo, hi, step):
+    def __call__(self, poses, pusher, lo, hi, step, lead=None):
         if self.error is not None:
             raise self.error
-        self.calls.append((poses.copy(), np.array(pusher), step))
+        self.calls.append((poses.copy(), np.array(pusher), step, lead))
         return np.array([0.1, 0.0])
+
+
+class Planned(Recorder):
+    """Continuous timing's policy: a plan of ``length`` actions, the k-th (0.01 (k + 1), 0)."""
+
+    def __init__(self, length: int = 5):
+        super().__init__()
+        self.length = length
+
+    def __call__(self, poses, pusher, lo, hi, step, lead=None):
+        super().__call__(poses, pusher, lo, hi, step, lead)
+        return np.column_stack([0.01 * np.arange(1, self.length + 1), np.zeros(self.length)])
 
 
 def episode(timing="lockstep", max_steps=10, policy=None, world=None, **settings):
@@ -145,33 +157,75 @@ def test_a_slow_estimator_never_adds_world_actions_in_lockstep():
 
 
 def test_continuous_stops_on_a_stale_scene_and_uses_the_latest_pusher_state():
-    ep, track, policy = episode("continuous", scene_timeout=1.0, pusher_timeout=0.5)
+    ep, track, policy = episode("continuous", scene_timeout=1.0, pusher_timeout=0.5,
+                                policy=Planned(10), action_period=0.25)
     track.add([0.0, 0.0, 0.01], stamp=9.0, now=10.0)
     track.add([0.03, 0.0, 0.01], stamp=10.0, now=10.2)
-    # The images are from t=9.5; the pusher has moved on: the command starts from now.
+    # The images are from t=9.5, no pusher state of theirs: the newest is planned from.
     assert ep.on_scene(scene(0.0), stamp=9.5, now=10.3) is not None
     np.testing.assert_array_equal(policy.calls[0][1], [0.03, 0.0, 0.01])
-    assert ep.on_tick(10.8) is None                       # still fresh
+    np.testing.assert_allclose(ep.on_tick(10.8), [0.02, 0])   # still fresh: the plan runs
     np.testing.assert_array_equal(ep.on_tick(11.5), STOP)  # stale: stop
+    assert ep.on_tick(11.55) is None                       # and the plan is dropped
     assert ep.on_tick(11.6) is None and ep.stale          # not every tick
     np.testing.assert_array_equal(ep.on_tick(12.6), STOP)  # but again after scene_timeout
     # A fresh scene with only a stale pusher state: stop, do not plan.
     np.testing.assert_array_equal(ep.on_scene(scene(0.0), stamp=12.7, now=12.7), STOP)
-    assert ep.steps == 1
+    assert ep.steps == 2
+
+
+def test_continuous_streams_each_plan_one_action_per_period_then_stops():
+    """The world runs each action for the dynamics' duration, as the model predicted it."""
+    ep, track, policy = episode("continuous", policy=Planned(3), action_period=0.25)
+    track.add([0.0, 0.0, 0.01], stamp=0.0, now=0.0)
+    np.testing.assert_allclose(ep.on_scene(scene(0.0), stamp=0.0, now=0.0), [0.01, 0])
+    assert policy.calls[0][3].prior.shape == (0, 2)          # the pusher stood still
+    # (ticks a little after each boundary, as the streaming thread wakes)
+    assert ep.on_tick(0.2) is None                            # mid-action: nothing new
+    np.testing.assert_allclose(ep.on_tick(0.26), [0.02, 0])   # the next boundary
+    np.testing.assert_allclose(ep.on_tick(0.51), [0.03, 0])
+    np.testing.assert_array_equal(ep.on_tick(0.76), STOP)     # the plan ran out
+    assert ep.on_tick(0.9) is None and ep.steps == 3 and not ep.done
+
+
+def test_continuous_plans_from_the_state_at_the_plans_start():
+    """A scene of t=0.3 handled at t=0.6: the plan will start at the boundary t=0.75, so it is
+    made from the scene rolled forward through what runs from 0.3 to 0.75: the rest of the
+    second action (from 0.3 to 0.51, when the third was sent: 0.84 of it) and the third
+    (0.51 to 0.75); the last plan is rolled on by 3 actions."""
+    ep, track, policy = episode("continuous", policy=Planned(5), action_period=0.25)
+    track.add([0.0, 0.0, 0.01], stamp=0.0, now=0.0)
+    ep.on_scene(scene(0.0), stamp=0.0, now=0.0)
+    ep.on_tick(0.26)
+    ep.on_tick(0.51)
+    track.add([0.01, 0.0, 0.01], stamp=0.3, now=0.35)
+    assert ep.on_scene(scene(0.01), stamp=0.3, now=0.6) is None   # not yet at its start
+    lead = policy.calls[1][3]
+    np.testing.assert_allclose(lead.prior, [[0.84 * 0.02, 0], [0.96 * 0.03, 0]], atol=1e-4)
+    assert lead.shift == 3
+    np.testing.assert_array_equal(policy.calls[1][1], [0.01, 0.0, 0.01])   # its own stamp's
+    np.testing.assert_allclose(ep.on_tick(0.76), [0.01, 0])      # the new plan's first
+    np.testing.assert_allclose(ep.on_tick(1.01), [0.02, 0])
+    assert ep.steps == 5
 
 
 def test_the_episode_ends_after_max_steps_or_on_a_planning_error():
-    for timing, closing in (("lockstep", None), ("continuous", STOP)):
-        ep, track, _ = episode(timing, max_steps=2)
-        answers = []
-        for k in range(3):      # the world answers each action with its next state
-            track.add([0.0, 0.0, 0.01], stamp=float(k), now=float(k))
-            answers.append(ep.on_scene(scene(0.0), float(k), float(k)))
-        assert answers[0] is not None and answers[1] is not None
-        last = answers[2]
-        assert ep.done and ep.success and ep.steps == 2
-        assert (last is None) if closing is None else np.array_equal(last, closing)
-        np.testing.assert_allclose(ep.errors, [0.2, 0.2])
+    ep, track, _ = episode(max_steps=2)
+    answers = []
+    for k in range(3):      # the world answers each action with its next state
+        track.add([0.0, 0.0, 0.01], stamp=float(k), now=float(k))
+        answers.append(ep.on_scene(scene(0.0), float(k), float(k)))
+    assert answers[0] is not None and answers[1] is not None and answers[2] is None
+    assert ep.done and ep.success and ep.steps == 2
+    np.testing.assert_allclose(ep.errors, [0.2, 0.2])
+    # Continuous: the stream sends no more than max_steps, then stops, and the episode ends.
+    ep, track, _ = episode("continuous", max_steps=2, policy=Planned(5), action_period=0.25)
+    track.add([0.0, 0.0, 0.01], stamp=0.0, now=0.0)
+    sent = [ep.on_scene(scene(0.0), 0.0, 0.0)] + [ep.on_tick(0.25 * k + 0.01) for k in (1, 2)]
+    np.testing.assert_allclose(np.array(sent), [[0.01, 0], [0.02, 0], STOP])
+    assert not ep.done
+    np.testing.assert_array_equal(ep.on_tick(0.55), STOP)
+    assert ep.done and ep.success and ep.steps == 2
     ep, track, _ = episode(policy=Recorder(PlanningError("the plan holds NaN")))
     track.add([0.0, 0.0, 0.01], 0.0, 0.0)
     ep.on_scene(scene(0.0), 0.0, 0.0)

@@ -14,7 +14,8 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         # The simulated rig is one of the project's calibration files; install it where the
         # nodes look.
-        ("share/" + package_name + "/calib", ["../../calib/sim_default.yaml"]),
+        ("share/" + package_name + "/calib", ["../../calib/sim_default.yaml",
+                                               "../../calib/charuco_board.png"]),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

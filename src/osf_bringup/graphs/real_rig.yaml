@@ -1,14 +1,18 @@
 # The real rig: three USB cameras through OpenCV, masks by background subtraction against
-# empty-table captures, the calibrator's /osf/calibration, the estimator, the planner in
-# continuous timing and the ViperX 300 driver. Set the devices, the capture folder and the
-# models for your rig (or override: run_graph real_rig.yaml camera_ingest.background_dir:=...).
-# The estimator searches the light as the appendix's 7-D spotlight (light.model: real); a
-# detector publishing SceneState poses on /osf/prior starts its estimate from them.
+# empty-table captures, the calibrator (COLMAP + PnP) calibrating at start from board pictures
+# taken since the last calibration (calib/board/<camera>.png, plus hand-held views), the
+# estimator, the planner in continuous timing and the ViperX 300 driver. Set the devices, the
+# folders and the models for your rig (or override: run_graph real_rig.yaml
+# camera_ingest.background_dir:=...). The estimator searches the light as the appendix's 7-D
+# spotlight (light.model: real); a detector publishing SceneState poses on /osf/prior starts
+# its estimate from them. sim_real_rig.yaml rehearses this graph on the simulator: the two
+# differ only in the world (tests/test_graph_files.py).
 nodes:
   calibrator:
     package: osf_perception
     executable: calibrator
     params_files: [package://osf_perception/config/calibrator.yaml]
+    parameters: {calibrate_on_start: true, image_folder: calib/board}
   camera_ingest:
     package: osf_perception
     executable: camera_ingest

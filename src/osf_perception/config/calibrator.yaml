@@ -6,6 +6,8 @@
     intrinsics_file: ""       # "" = COLMAP's estimate (sfm route); else keep this file's
     output_file: calib/rig.yaml
     image_folder: ""          # default folder when a request names none
+    calibrate_on_start: false # calibrate from image_folder once its pictures are newer than
+    start_timeout: 120.0      # output_file (waiting this many s at most)
     route: sfm                # sfm (COLMAP + PnP, the paper's) or pnp (board only)
     threads: 2
     seed: 0

@@ -29,6 +29,8 @@
     stamp_tolerance: 0.05     # s: a pusher state this close to a scene's stamp is its
     resend_after: 3.0         # lockstep: s before an unexecuted command is sent again
     wait_warning: 10.0        # lockstep: s without a newer scene before the wait is logged
+    plan_actions: 2           # continuous: actions sent of each plan before the next; 0 = all
+                              # (validation seed 100, offline: 1 and 2 alike, 4 worse)
     max_speed: 0.45           # m/s, never commanded faster
     episode_actions: 50
     position_tolerance: 0.0   # m; 0 = run all actions

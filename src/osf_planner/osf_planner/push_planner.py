@@ -187,14 +187,33 @@ class PushPlanner:
         return True
 
     @torch.no_grad()
-    def _predict(self, poses, pusher, bbox_min, bbox_max, action) -> tuple:
-        """The scene after ``action`` by the dynamics; made here, not in ``act``, so a replan
-        that nobody looks ahead from pays nothing for it."""
-        poses, pusher = torch.as_tensor(poses).float(), torch.as_tensor(pusher).float()
-        lo, hi = torch.as_tensor(bbox_min).float(), torch.as_tensor(bbox_max).float()
-        nxt, tip = self.dynamics.step(poses[None], pusher[None],
-                                      torch.as_tensor(action).float()[None], lo[None], hi[None])
-        return nxt[0].double().numpy(), tip[0].double().numpy(), bbox_min, bbox_max
+    def _predict(self, poses, pusher, bbox_min, bbox_max, actions) -> tuple:
+        """The scene after ``actions`` ((2,) or (M, 2)) by the dynamics; made here, not in
+        ``act``, so a replan that nobody looks ahead from pays nothing for it."""
+        poses, pusher = torch.as_tensor(poses).float()[None], torch.as_tensor(pusher).float()[None]
+        lo, hi = torch.as_tensor(bbox_min).float()[None], torch.as_tensor(bbox_max).float()[None]
+        for action in torch.as_tensor(np.asarray(actions)).float().reshape(-1, 2):
+            poses, pusher = self.dynamics.step(poses, pusher, action[None], lo, hi)
+        return poses[0].double().numpy(), pusher[0].double().numpy(), bbox_min, bbox_max
+
+    def plan_after(self, poses, pusher, bbox_min, bbox_max, prior, shift: int) -> np.ndarray:
+        """Continuous timing: the plan (horizon, 2), within bounds, from the scene the
+        dynamics predict after ``prior`` (the actions the world runs before the plan starts),
+        warm-started from the last plan rolled on by ``shift`` actions."""
+        prior = np.asarray(prior, dtype=np.float64).reshape(-1, 2)
+        _checked("prior actions", prior, prior.shape)
+        if len(prior):
+            poses, pusher, bbox_min, bbox_max = self._predict(poses, pusher, bbox_min,
+                                                              bbox_max, prior)
+        for _ in range(min(shift, self.mppi.config.horizon)):
+            self.mppi.shift()
+        for _ in range(self.mppi.config.iterations):
+            plan = self.improve(poses, pusher, bbox_min, bbox_max)
+        limit = self.mppi.config.action_limit
+        plan = plan.clamp(-limit, limit).numpy().astype(np.float64)
+        if not np.all(np.isfinite(plan)):
+            raise PlanningError("the plan holds NaN; not acting")
+        return plan
 
     def plan_sequence(self, poses, pusher, bbox_min, bbox_max, iterations: int) -> np.ndarray:
         """The open-loop mode's whole plan (horizon, 2): ``iterations`` MPPI updates from one

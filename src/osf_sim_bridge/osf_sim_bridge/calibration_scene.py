@@ -4,6 +4,7 @@ the calibrator reads. The true poses are the cameras' own, so calibrations can b
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -67,10 +68,26 @@ def board_views(count: int, intrinsics: Intrinsics, seed: int = 0) -> list[SimCa
 
 def shoot(world: World, cameras: list[SimCamera], folder: str | Path,
           light: Light | None = None) -> dict[str, np.ndarray]:
-    """Render every camera into ``folder``/<name>.png; their true table-from-camera poses."""
+    """Render every camera, in order, into ``folder``/<name>.png, each picture whole when it
+    appears (written aside, then renamed); their true table-from-camera poses."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for cam in cameras:
         rgb = world.render(cam, light or Light()).rgb
-        cv2.imwrite(str(folder / f"{cam.name}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        aside = folder / f".{cam.name}.tmp.png"
+        cv2.imwrite(str(aside), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        os.replace(aside, folder / f"{cam.name}.png")
     return {cam.name: np.asarray(cam.table_from_camera, dtype=float) for cam in cameras}
+
+
+def calibration_shoot(rig: list[SimCamera], folder: str | Path, board_image: np.ndarray,
+                      board_size: tuple[float, float], table_from_board, extra: int = 6,
+                      seed: int = 0, light: Light | None = None) -> dict[str, np.ndarray]:
+    """What a person calibrating the rig takes: the board on the table, ``extra`` hand-held
+    views for COLMAP, then each rig camera's picture (last, so a calibrator waiting for the rig
+    cameras' pictures finds the rest there); the true poses."""
+    with World() as world:
+        build_scene(world, board_image, board_size, np.asarray(table_from_board, dtype=float),
+                    seed)
+        return shoot(world, extra_views(extra, rig[0].intrinsics, seed) + list(rig), folder,
+                     light)

@@ -7,7 +7,8 @@
     joint_states_topic: ""
     mode: action              # or continuous
     action_duration: 0.2083333333333333   # s, 50/240 (appendix section 8)
-    command_timeout: 0.2      # s, continuous mode
+    command_timeout: 0.3      # s, continuous mode: a streamed action (50/240 s) and the jitter
+                              # of the next one's arrival
     horizon: 0.2              # s, continuous mode
     waypoint_dt: 0.02         # s
     plan_lead: 0.05           # s, command to push start (planning one takes about 30 ms)

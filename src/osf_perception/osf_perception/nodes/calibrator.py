@@ -3,14 +3,19 @@
 Service ``/osf/calibrate`` (osf_interfaces/Calibrate): reads an image folder, calibrates
 (``osf_perception.calibration.calibrate``), writes ``output_file`` atomically and publishes
 ``/osf/calibration`` (transient local, so late subscribers get it). At start it publishes the
-existing ``output_file``, if any. A failed calibration is logged and answered with its reason;
-the file and the last published calibration stay as they were.
+existing ``output_file``, if any. With ``calibrate_on_start``, it calibrates from
+``image_folder`` once every rig camera's picture there is newer than ``output_file`` (pictures
+taken since the last calibration; the simulated rig's bridge renders them at its start). A
+failed calibration is logged and answered with its reason; the file and the last published
+calibration stay as they were.
 """
 
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile
@@ -36,6 +41,8 @@ class CalibratorSettings:
     intrinsics_file: str = ""
     output_file: str = "calib/rig.yaml"
     image_folder: str = ""
+    calibrate_on_start: bool = False
+    start_timeout: float = 120.0
 
 
 PARAMETERS = {
@@ -44,6 +51,9 @@ PARAMETERS = {
                        "COLMAP's estimate (sfm route)",
     "output_file": "where the calibration is written (atomically)",
     "image_folder": "default folder of board images",
+    "calibrate_on_start": "calibrate from image_folder as soon as every rig camera's picture "
+                          "there is newer than output_file",
+    "start_timeout": "s to wait at start for those pictures before giving up (logged)",
 }
 CALIBRATION_PARAMETERS = {
     "route": "sfm (COLMAP + PnP) or pnp (the board alone)",
@@ -78,6 +88,31 @@ class Calibrator(Node):
             self.get_logger().info(f"published the existing calibration {self.output_file}")
         except CalibrationFileError as err:
             self.get_logger().info(f"no calibration published yet ({err})")
+        self._start_wait = None
+        if s.calibrate_on_start:
+            if not s.image_folder:
+                raise ValueError("calibrate_on_start needs an image_folder")
+            self._started = time.monotonic()
+            self._start_wait = self.create_timer(1.0, self._calibrate_when_pictures_come)
+
+    def _fresh_pictures(self) -> bool:
+        folder, out = Path(self.image_folder), Path(self.output_file)
+        since = out.stat().st_mtime if out.exists() else -1.0
+        pictures = [folder / f"{name}.png" for name in self.cameras]
+        return all(p.exists() and p.stat().st_mtime > since for p in pictures)
+
+    def _calibrate_when_pictures_come(self) -> None:
+        if self._fresh_pictures():
+            self._start_wait.cancel()
+            answer = self._on_calibrate(Calibrate.Request(), Calibrate.Response())
+            if answer.success:
+                self.get_logger().info("calibrated at start")
+        elif time.monotonic() - self._started > self.rig_settings.start_timeout:
+            self._start_wait.cancel()
+            self.get_logger().error(
+                f"calibrate_on_start: no picture newer than {self.output_file} for every "
+                f"camera ({', '.join(self.cameras)}) in {self.image_folder} after "
+                f"{self.rig_settings.start_timeout:.0f} s; calibrate with /osf/calibrate")
 
     def _rig(self):
         if not self.intrinsics_file:

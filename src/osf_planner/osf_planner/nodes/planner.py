@@ -7,8 +7,10 @@ replanned from by MPPI over the PropNet dynamics; in open-loop mode (the paper's
 mode) the whole sequence is planned once from the first scene and then played, one action per
 new scene. The pusher's position is the world's (/pusher/state), paired with each scene by
 stamp. ``timing: lockstep`` (the simulator) sends only planned commands; ``continuous`` (the
-real rig) stops the pusher when the scene or the pusher state goes stale. A command is never
-NaN and never over max_speed.
+real rig) streams each plan one action per the dynamics' action duration from a thread of its
+own, planned from the state the world will be in when the plan starts, and stops the pusher
+when the scene or the pusher state goes stale. The episode's times are this node's clock, the
+one the world stamps its scenes with. A command is never NaN and never over max_speed.
 """
 
 from __future__ import annotations
@@ -113,6 +115,9 @@ EPISODE_PARAMETERS = {
                     "after a command means it was lost: send it again",
     "wait_warning": "lockstep: seconds without a scene of a newer state before the wait is "
                     "reported",
+    "plan_actions": "continuous: actions of each plan sent (one per the dynamics' action "
+                    "duration) before the pusher waits for the next plan; 0 = the whole plan, "
+                    "until the next replaces it",
 }
 COST_PARAMETERS = {
     "final_weight": "weight of the horizon's end",
@@ -145,6 +150,8 @@ class Planner(Node):
         self._group = ReentrantCallbackGroup()
         self._read_parameters()
         self.dynamics = PropNetDynamics.load(self.model_path)
+        # Continuous timing streams plans at the pace the model predicts them.
+        self.timing = replace(self.timing, action_period=self.dynamics.config.action_duration)
         self.scene: conv.SceneArrays | None = None
         self.scene_stamp = -math.inf
         self.scene_time = -math.inf
@@ -158,6 +165,7 @@ class Planner(Node):
         self._closing = threading.Event()
         self._scene_came = threading.Event()   # a scene is queued: a look-ahead stops short
         self._look_ahead = None   # the running closed-loop planner's look_ahead, if enabled
+        self._publish_lock = threading.RLock()   # a streamed action never follows its stop
         self.cmd_pub = self.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
         self.create_subscription(SceneState, "/osf/scene", self._on_scene, 10,
                                  callback_group=self._group)
@@ -174,6 +182,9 @@ class Planner(Node):
                                     callback_group=self._group)
         self._planning = threading.Thread(target=self._plan_loop, name="planning", daemon=True)
         self._planning.start()
+        self._streaming = threading.Thread(target=self._stream_loop, name="streaming",
+                                           daemon=True)
+        self._streaming.start()
         self.get_logger().info(f"{self.settings.mode} planner ({self.timing.timing}) with "
                                f"{self.model_path}: horizon {self.mppi.horizon}, samples "
                                f"{'auto' if self.settings.samples == 0 else self.mppi.samples}")
@@ -191,6 +202,7 @@ class Planner(Node):
     def on_shutdown(self) -> None:
         self._closing.set()
         self._planning.join(timeout=5.0)
+        self._streaming.join(timeout=1.0)
         if self.context.ok() and self.timing.timing == "continuous":
             self.stop_pusher()
 
@@ -203,7 +215,27 @@ class Planner(Node):
         speed = float(np.linalg.norm(v))
         if speed > self.settings.max_speed:
             v = v * (self.settings.max_speed / speed)
-        self.cmd_pub.publish(conv.planar_velocity_to_twist(v, self.get_clock().now().to_msg()))
+        with self._publish_lock:
+            self.cmd_pub.publish(conv.planar_velocity_to_twist(v, self.get_clock().now().to_msg()))
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _stream_loop(self) -> None:
+        """Continuous timing: send each streamed action at its boundary (the planning thread
+        is busy planning the next)."""
+        while not self._closing.is_set():
+            ep = self.episode
+            stream = None if ep is None or ep.done else ep.stream
+            if stream is None:
+                self._closing.wait(0.02)
+                continue
+            with self._publish_lock:   # due and its publishing as one, against a stop
+                v = stream.due(self._now())
+                if v is not None:
+                    self._publish(v)
+            due = stream.next_due()
+            self._closing.wait(0.02 if due is None else min(0.02, max(0.0, due - self._now())))
 
     def stop_pusher(self) -> None:
         self._publish(np.zeros(2))
@@ -214,7 +246,7 @@ class Planner(Node):
         if v is not None:
             self._publish(v)
             if ep is not None:
-                ep.sent(time.monotonic())   # after the planning the command waited for
+                ep.sent(self._now())   # after the planning the command waited for
         if ep is not None and ep.done and not self.episode_done.is_set():
             self.episode_done.set()
             self.get_logger().info(f"episode ended: {ep.message}")
@@ -232,7 +264,7 @@ class Planner(Node):
             return
         stamp = conv.time_to_seconds(msg.header.stamp)
         self._scene_came.set()
-        self._inbox.put(("scene", (scene, stamp), time.monotonic()))
+        self._inbox.put(("scene", (scene, stamp), self._now()))
 
     def _on_pusher(self, msg: PointStamped) -> None:
         try:
@@ -241,13 +273,13 @@ class Planner(Node):
             self.get_logger().error(f"ignoring pusher state: {err}", throttle_duration_sec=5.0)
             return
         stamp = conv.time_to_seconds(msg.header.stamp)
-        self._inbox.put(("pusher", (position, stamp), time.monotonic()))
+        self._inbox.put(("pusher", (position, stamp), self._now()))
 
     def _on_status(self, msg: PusherStatus) -> None:
-        self._inbox.put(("status", (msg.state, msg.reason, msg.refused), time.monotonic()))
+        self._inbox.put(("status", (msg.state, msg.reason, msg.refused), self._now()))
 
     def _watchdog(self) -> None:
-        self._inbox.put(("tick", None, time.monotonic()))
+        self._inbox.put(("tick", None, self._now()))
 
     def _on_goal_topic(self, msg: SceneState) -> None:
         try:
@@ -256,7 +288,7 @@ class Planner(Node):
             self.get_logger().error(f"ignoring goal: {err}")
             return
         self._inbox.put(("start", (goal, self.settings.episode_actions,
-                                   self.settings.position_tolerance, None), time.monotonic()))
+                                   self.settings.position_tolerance, None), self._now()))
 
     # --- the planning thread -----------------------------------------------------------------
     def _plan_loop(self) -> None:
@@ -288,10 +320,10 @@ class Planner(Node):
         ep = self.episode
         if ep is None or ep.done:
             return
-        now = time.monotonic()
+        now = self._now()
         if latest is not None:
             (scene, stamp), when = latest
-            self._command(ep.on_scene(scene, stamp, when))
+            self._command(ep.on_scene(scene, stamp, now, when))
         if any(kind == "status" for kind, _, _ in events):
             self._command(ep.on_world(now))
         if any(kind == "pusher" for kind, _, _ in events):
@@ -324,7 +356,7 @@ class Planner(Node):
         self.world.update(state, reason, refused)
 
     def _say_staleness(self, ep: PushEpisode) -> None:
-        waiting = ep.waiting(time.monotonic())
+        waiting = ep.waiting(self._now())
         if waiting and not self._wait_said:
             self.get_logger().warning(f"no scene of a newer state for "
                                       f"{self.timing.wait_warning} s after action {ep.steps}: "
@@ -348,9 +380,17 @@ class Planner(Node):
         if self.settings.mode == "closed_loop":
             planner = PushPlanner(self.dynamics, config, self.cost, self.settings.seed)
             planner.set_goal(goal.poses)
-            self._look_ahead = planner.look_ahead if self.settings.look_ahead else None
+            self._look_ahead = planner.look_ahead if self.settings.look_ahead and \
+                self.timing.timing == "lockstep" else None
 
-            def act(poses, pusher, lo, hi, step):
+            def act(poses, pusher, lo, hi, step, lead=None):
+                if lead is not None:   # continuous timing: the whole plan, from its start
+                    t0 = time.perf_counter()
+                    plan = planner.plan_after(poses, pusher, lo, hi, lead.prior, lead.shift)
+                    self.get_logger().info(
+                        f"planned from action {step + 1} in {time.perf_counter() - t0:.2f} s, "
+                        f"from the state {len(lead.prior)} actions after the scene")
+                    return plan
                 t0, ahead = time.perf_counter(), planner.looked_ahead
                 v = planner.act(poses, pusher, lo, hi)
                 on = f" on {planner.ahead_samples} samples" if ahead else ""
@@ -366,12 +406,16 @@ class Planner(Node):
         planner.set_goal(goal.poses)
         self._look_ahead = None
         plan: list[np.ndarray] = []
+        played = [0]   # continuous: actions of the sequence whose time has passed
 
-        def play(poses, pusher, lo, hi, step):
+        def play(poses, pusher, lo, hi, step, lead=None):
             if not plan:
                 plan.extend(planner.plan_sequence(poses, pusher, lo, hi,
                                                   self.settings.open_loop_iterations))
-            return plan[step]
+            if lead is None:
+                return plan[step]
+            played[0] += lead.shift   # the sequence goes on where its time has come to
+            return np.array(plan[played[0]:]).reshape(-1, 2)
         return play
 
     def _start(self, goal: conv.SceneArrays, max_steps: int, tolerance: float,
@@ -395,7 +439,7 @@ class Planner(Node):
             reply.give((episode, self.episode_done), None)
         self.get_logger().info(f"pushing {', '.join(goal.names)} to the goal in at most "
                                f"{max_steps} actions")
-        now = time.monotonic()
+        now = self._now()
         self._command(episode.on_world(now))   # a pusher halted already ends it here
         if episode.done:
             return
@@ -412,7 +456,7 @@ class Planner(Node):
         reply = _Reply()
         self._inbox.put(("start", (goal, int(handle.request.max_steps),
                                    float(handle.request.position_tolerance), reply),
-                         time.monotonic()))
+                         self._now()))
         started, err = reply.wait()
         if started is None:
             handle.abort()
@@ -423,10 +467,12 @@ class Planner(Node):
             if self._closing.is_set() or not self.context.ok():
                 # Shutting down: end here, or the executor's worker thread loops on and the
                 # process outlives its SIGINT (Python joins those threads at exit).
-                self._inbox.put(("cancel", ep, time.monotonic()))
+                self._inbox.put(("cancel", ep, self._now()))
                 return self._result(ep)
             if handle.is_cancel_requested:
-                self._inbox.put(("cancel", ep, time.monotonic()))
+                self._inbox.put(("cancel", ep, self._now()))
+                if ep.stream is not None:
+                    ep.stream.stop()   # before the stop below: nothing streamed after it
                 self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
                 handle.canceled()
                 return self._result(ep)

@@ -28,6 +28,7 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
@@ -44,6 +45,7 @@ from osf_interfaces import conversions as conv
 from osf_interfaces.calibration_file import CalibrationFileError, load_calibration
 from osf_interfaces.msg import MaskLabels, PusherStatus, SceneState
 from osf_interfaces.srv import ResetEpisode
+from osf_sim_bridge.calibration_scene import calibration_shoot
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.camera_process import CameraProcessError
 from osf_sim_bridge.rig import RigState, SimRig
@@ -77,6 +79,12 @@ class BridgeSettings:
     tool_offset: tuple[float, float, float] = PusherTool().offset
     arm_ready_xy: tuple[float, float] = (0.0, 0.15)
     republish_period: float = 2.0   # lock-step: s without a command before re-publishing; 0: off
+    masks: bool = True
+    calibration_shoot: str = ""     # empty: no board pictures
+    board_image: str = ""           # empty: the installed calib/charuco_board.png
+    board_size: tuple[float, float] = (0.28, 0.20)
+    board_pose: tuple[float, ...] = (-0.14, 0.10, 0.0005, 1.0, 0.0, 0.0, 0.0)
+    shoot_views: int = 6
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -121,6 +129,16 @@ PARAMETERS = {
                     "placed clear of it), m",
     "republish_period": "lockstep: re-publish the current state (same stamp) after this many "
                         "seconds without a command; 0 = never",
+    "masks": "publish each camera's labelled object masks (false: raw frames only, as real "
+             "cameras give)",
+    "calibration_shoot": "folder where, at start, the rig's board pictures are rendered for "
+                         "the calibrator (the board on the table, shoot_views hand-held "
+                         "views, then <camera>.png per rig camera); empty = none",
+    "board_image": "the printed board's picture (RGB, edge to edge); empty = the installed "
+                   "calib/charuco_board.png (the calibrator's default board)",
+    "board_size": "the printed board's width and height, m",
+    "board_pose": "the board's top-left corner on the table [x, y, z, qx, qy, qz, qw]",
+    "shoot_views": "hand-held views besides the rig cameras' in the calibration shoot",
 }
 
 
@@ -185,6 +203,8 @@ class PyBulletBridge(Node):
             self.create_timer(min(0.25, s.republish_period / 4), self._republish_if_idle)
 
         self._publish_backgrounds()
+        if s.calibration_shoot:
+            self._shoot(load_calibration(s.cameras_file))
         self.rig.reset(s.seed, list(s.objects))
         self.get_logger().info(
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
@@ -194,6 +214,21 @@ class PyBulletBridge(Node):
 
     def on_shutdown(self) -> None:
         self.rig.close()
+
+    def _shoot(self, rig) -> None:
+        """The calibrator's board pictures, at the cameras' native size, in the room's light."""
+        s = self.settings
+        path = s.board_image or installed_file("osf_sim_bridge", "calib/charuco_board.png")
+        board = cv2.imread(path, cv2.IMREAD_COLOR)
+        if board is None:
+            raise ValueError(f"board_image: cannot read a picture from {path}")
+        t0 = time.monotonic()
+        calibration_shoot([SimCamera.from_calibration(c) for c in rig], s.calibration_shoot,
+                          cv2.cvtColor(board, cv2.COLOR_BGR2RGB), s.board_size, s.board_pose,
+                          s.shoot_views, s.seed, self.rig.light)
+        self.get_logger().info(f"board pictures of {len(rig)} cameras and {s.shoot_views} "
+                               f"other views in {s.calibration_shoot} "
+                               f"({time.monotonic() - t0:.1f} s)")
 
     # --- callbacks -------------------------------------------------------------------------
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
@@ -343,11 +378,13 @@ class PyBulletBridge(Node):
             _, info_pub, _, labels_pub = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
             info_pub.publish(conv.intrinsics_to_camera_info(cam.intrinsics, cam_header))
-            labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
+            if self.settings.masks:
+                labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
         for cam, render in views:
             image_pub, _, mask_pub, _ = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
-            mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
+            if self.settings.masks:
+                mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
             image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
 
     def _scene_msg(self, state: RigState, stamp) -> SceneState:
