@@ -470,10 +470,7 @@ class Planner(Node):
                 self._inbox.put(("cancel", ep, self._now()))
                 return self._result(ep)
             if handle.is_cancel_requested:
-                self._inbox.put(("cancel", ep, self._now()))
-                if ep.stream is not None:
-                    ep.stream.stop()   # before the stop below: nothing streamed after it
-                self.stop_pusher()   # a cancel stops the pusher at once, whatever timing
+                self._cancel(ep)
                 handle.canceled()
                 return self._result(ep)
             if ep.steps != reported and ep.steps > 0:     # after each planned action
@@ -484,6 +481,13 @@ class Planner(Node):
         else:
             handle.abort()
         return self._result(ep)
+
+    def _cancel(self, ep: PushEpisode) -> None:
+        """A cancel stops the pusher at once, whatever the timing."""
+        self._inbox.put(("cancel", ep, self._now()))
+        if ep.stream is not None:
+            ep.stream.stop()   # before the stop below: nothing streamed after it
+        self.stop_pusher()
 
     def _result(self, ep: PushEpisode) -> PushToGoal.Result:
         result = PushToGoal.Result(success=ep.success, message=ep.message, steps=ep.steps,
