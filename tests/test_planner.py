@@ -577,3 +577,35 @@ def test_closed_loop_on_ground_truth_brings_the_objects_to_their_goal(shipped_dy
                                 MPPIConfig(horizon=20, samples=400, scene_samples=200), 30)
     print("final over initial error, per seed:", dict(zip(TRUTH_SEEDS, ratios, strict=True)))
     assert np.mean(ratios) < 0.6 and np.median(ratios) < 0.5, ratios
+
+
+def test_continuous_plans_start_from_the_state_the_prior_actions_lead_to(shipped_dynamics):
+    """``plan_after`` plans from the scene the dynamics predict after the actions that run
+    before the plan starts (the pushed box, the moved pusher), and rolls the last plan on by
+    the actions that ran."""
+    model, _ = shipped_dynamics
+    poses, pusher, lo, hi = (t[0].numpy() for t in scene([[0.0, 0.0]], [-0.065, 0.0]))
+    goal = poses.copy()
+    goal[0, 0] += 0.08
+    planner = PushPlanner(model, MPPIConfig(horizon=6, samples=32, iterations=1), seed=0)
+    planner.set_goal(goal)
+    planner.mppi.mean[:, 0] = torch.arange(6, dtype=torch.float32) / 100   # a known plan
+    starts = []
+    improve = planner.improve
+    planner.improve = lambda *scene_, **kw: starts.append(scene_) or improve(*scene_, **kw)
+    prior = np.array([[0.25, 0.0], [0.125, 0.0]])     # a push, then half an action's worth
+    shifted = planner.mppi.mean[2:].clone()
+    planner.mppi.plan = lambda cost, *a, **kw: (seen.append(planner.mppi.mean.clone()),
+                                                planner.mppi.mean.clone())[1]
+    seen = []
+    plan = planner.plan_after(poses, pusher, lo, hi, prior, shift=2)
+    with torch.no_grad():
+        p, tip = (torch.as_tensor(a, dtype=torch.float32)[None] for a in (poses, pusher))
+        box, bounds = (torch.as_tensor(a, dtype=torch.float32)[None] for a in (lo, hi))
+        for a in prior:
+            p, tip = model.step(p, tip, torch.as_tensor(a, dtype=torch.float32)[None], box, bounds)
+    assert starts[0][0][0, 0] > poses[0, 0] + 0.005, "the predicted box was not pushed"
+    np.testing.assert_allclose(starts[0][0], p[0].numpy(), atol=1e-6)
+    np.testing.assert_allclose(starts[0][1], tip[0].numpy(), atol=1e-6)
+    np.testing.assert_allclose(seen[0][:4], shifted, atol=1e-7)   # rolled on by two actions
+    assert plan.shape == (6, 2)

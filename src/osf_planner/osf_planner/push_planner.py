@@ -207,17 +207,11 @@ class PushPlanner:
                                                               bbox_max, prior)
         for _ in range(min(shift, self.mppi.config.horizon)):
             self.mppi.shift()
-        for _ in range(self.mppi.config.iterations):
-            plan = self.improve(poses, pusher, bbox_min, bbox_max)
-        limit = self.mppi.config.action_limit
-        plan = plan.clamp(-limit, limit).numpy().astype(np.float64)
-        if not np.all(np.isfinite(plan)):
-            raise PlanningError("the plan holds NaN; not acting")
-        return plan
+        return self.plan_sequence(poses, pusher, bbox_min, bbox_max, self.mppi.config.iterations)
 
     def plan_sequence(self, poses, pusher, bbox_min, bbox_max, iterations: int) -> np.ndarray:
-        """The open-loop mode's whole plan (horizon, 2): ``iterations`` MPPI updates from one
-        scene, clipped to the bounds."""
+        """The whole plan (horizon, 2) from one scene (the open-loop mode's, or continuous
+        timing's): ``iterations`` MPPI updates, clipped to the bounds."""
         if iterations < 1:
             raise ValueError(f"open-loop planning needs at least 1 iteration, got {iterations}")
         for _ in range(iterations):
