@@ -69,6 +69,7 @@ from osf_interfaces.msg import Observation, PusherStatus, SceneState
 from osf_interfaces.srv import ResetEpisode
 from osf_perception.kiloosf.model import KiloOSF, ModelFileError
 from osf_perception.kiloosf.model import model_path as kiloosf_path
+from osf_planner.episode import EpisodeSettings
 from osf_planner.mppi import samples_for
 from osf_planner.propnet.model import DynamicsFileError, PropNetDynamics, model_path
 from osf_planner.push_planner import position_errors
@@ -87,7 +88,7 @@ GRAPHS = {"first_mask": "sim_first_mask.yaml", "unlabelled": "sim_unlabelled.yam
           "continuous": "sim_perception.yaml", "sim_arm": "sim_arm_perception.yaml",
           "real_rig_sim": "sim_real_rig.yaml"}
 CONTINUOUS_MODES = ("continuous", "sim_arm", "real_rig_sim")
-SCENE_TIMEOUT = 1.0   # the planner's, s
+SCENE_TIMEOUT = EpisodeSettings().scene_timeout   # the planner's, s
 GROUND_TRUTH_MODES = ("ground_truth", "other_objects_ground_truth")
 OTHER_MODES = ("objects_2", "objects_4", "other_objects", "other_objects_ground_truth")
 
@@ -339,9 +340,9 @@ def figures_of(records: list[dict]) -> dict:
            "s_per_action_median": statistics.median(actions) if actions else None}
     if all("within_2cm" in r for r in records):   # trials of the modes that count these
         out["success_within_2cm"] = float(np.mean([r["within_2cm"] for r in records]))
-        for key, of in (("stale_scenes", "stale_scenes"), ("arm_halts", "arm_halts"),
-                        ("stalled_episodes", "stalled")):
-            out[key] = int(sum(r[of] for r in records))
+        out["stale_scenes"] = sum(r["stale_scenes"] for r in records)
+        out["arm_halts"] = sum(r["arm_halts"] for r in records)
+        out["stalled_episodes"] = sum(r["stalled"] for r in records)
     for stage in ("render", "ingest", "estimate", "plan"):
         values = [t for r in records for t in r["stages"][stage]]
         out[f"{stage}_s_median"] = statistics.median(values) if values else None

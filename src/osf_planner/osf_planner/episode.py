@@ -126,8 +126,8 @@ HALTED = ("stopped", "asleep")
 class Lead:
     """Continuous timing: what runs between a scene and the plan made from it. ``prior``:
     (M, 2) actions, of the model's duration, the world executes from the scene's stamp to the
-    plan's start (a part of a period as its share of the velocity); ``shift``: periods since
-    the previous plan's start (0 for the first)."""
+    plan's start (a part of a period as its share of the velocity); ``shift``: the previous
+    plan's actions that ran before this one starts (0 for the first)."""
 
     prior: np.ndarray
     shift: int
@@ -177,11 +177,12 @@ class CommandStream:
                 self._next = start
 
     def stop(self, now: float | None = None) -> None:
-        """Nothing more is sent; ``now``: when the stop itself was sent."""
+        """Nothing more is sent; ``now``: when the stop itself was sent (kept only if
+        something ran, so a stop repeated while stale leaves one mark)."""
         with self._lock:
-            self._plans, self._next = [], None
-            if now is not None:
+            if now is not None and self._next is not None:
                 self._sent.append((now, STOP))
+            self._plans, self._next = [], None
 
     def next_due(self) -> float | None:
         with self._lock:
@@ -418,11 +419,14 @@ class PushEpisode:
         except (PlanningError, FloatingPointError) as err:
             return self.finish(False, f"planning failed: {err}")
         # planned_from before steps: the node's action thread reports both once steps changes
+        self._planned(stamp, pusher, v, now)
+        self._steps += 1
+        return v
+
+    def _planned(self, stamp, pusher, first: np.ndarray, now: float) -> None:
         self.planned_from = (stamp, np.asarray(pusher, dtype=np.float64).copy())
         self._planned_stamp = stamp
-        self._steps += 1
-        self._command = (v, now)
-        return v
+        self._command = (first, now)
 
     def _stream_from(self, scene, stamp, pusher, now) -> np.ndarray | None:
         """Continuous: plan from the state at the plan's start (the first boundary after the
@@ -450,10 +454,8 @@ class PushEpisode:
         if idle:
             start = now + took               # nothing runs: start as soon as it is made
         self._plan_start = start
-        self.planned_from = (stamp, np.asarray(pusher, dtype=np.float64).copy())
-        self._planned_stamp = stamp
+        self._planned(stamp, pusher, plan[0] if len(plan) else STOP, now)
         self.stream.schedule(start, plan)
-        self._command = (plan[0] if len(plan) else STOP, now)
         # Idle, its first action is due now; else the stream sends at the boundaries.
         return self.stream.due(start) if idle else None
 

@@ -150,7 +150,8 @@ class PyBulletBridge(Node):
             s, cameras_file=s.cameras_file or installed_file("osf_sim_bridge",
                                                              "calib/sim_default.yaml"),
             mount_file=s.mount_file or installed_file("osf_viperx", "calib/vx300s_mount.yaml"))
-        cams = [SimCamera.from_calibration(c) for c in load_calibration(s.cameras_file)]
+        rig_cameras = load_calibration(s.cameras_file)
+        cams = [SimCamera.from_calibration(c) for c in rig_cameras]
         if s.render_width:
             cams = [c.scaled(s.render_width, s.render_height) for c in cams]
         arm = None
@@ -204,7 +205,7 @@ class PyBulletBridge(Node):
 
         self._publish_backgrounds()
         if s.calibration_shoot:
-            self._shoot(load_calibration(s.cameras_file))
+            self._shoot(rig_cameras)
         self.rig.reset(s.seed, list(s.objects))
         self.get_logger().info(
             f"{s.mode} bridge: {len(cams)} cameras from {s.cameras_file}, objects "
