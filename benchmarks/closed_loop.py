@@ -208,16 +208,19 @@ def start_graph(mode: str, names, args, cache: Path, logs: Path) -> Launcher:
     perception = mode not in GROUND_TRUTH_MODES
     graph = GRAPHS.get(mode, "sim_perception.yaml" if perception else "sim_ground_truth.yaml")
     planner = {"model_path": str(model_path(cache, args.dynamics)), "seed": 0,
-               "samples": samples_for(len(names)),
                "mode": "open_loop" if mode == "open_loop" else "closed_loop"}
+    if mode not in CONTINUOUS_MODES:   # those keep their graph's (the real rig's) planner
+        planner["samples"] = samples_for(len(names))
     if args.planner_threads is not None:
         planner["torch_threads"] = args.planner_threads
     overrides = {"bridge": {"objects": names}, "planner": planner}
     if perception:
         overrides["estimator"] = {"objects": names, "preset": args.kiloosf, "state_file": ""}
-    if mode == "continuous":
+    if mode == "continuous":   # the floating pusher under the real rig's planner
         overrides["bridge"]["mode"] = "continuous"
-        planner["timing"] = "continuous"
+        real = {n.name: n for n in GraphFile.load(installed_file(
+            "osf_bringup", "graphs/real_rig.yaml")).nodes}["planner"].parameters
+        planner.update({k: v for k, v in real.items() if k not in planner})
     if mode == "real_rig_sim":   # the calibration goes to the store, not the working folder
         rig = logs.parent / "sim_rig"
         overrides["bridge"]["calibration_shoot"] = str(rig / "board")

@@ -37,7 +37,9 @@ nodes:
     package: osf_planner
     executable: planner
     params_files: [package://osf_planner/config/planner.yaml]
-    parameters: {timing: continuous}
+    # Streaming keeps up only if a plan is quick: one update of 400 samples (800 x 2 planned
+    # 6-13 s a plan with the arm's graph on two cores; benchmarks/closed_loop.py, sim_arm).
+    parameters: {timing: continuous, samples: 400, iterations: 1}
   viperx_driver:
     package: osf_viperx
     executable: viperx_driver
