@@ -13,6 +13,7 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from osf_interfaces import conversions as conv
 from osf_perception.ingest import ROBOT_LABEL
 from osf_viperx.vx300s import JOINT_NAMES, SLEEP_POSE
 
@@ -23,7 +24,8 @@ FAKE_CONTROLLER = REPO / "tests" / "fake_arm_controller.py"
 
 
 class Arm:
-    """Records /pusher/state and the fake arm's joint states; publishes commands."""
+    """Records /pusher/state (with the driver's stamps) and the fake arm's joint states;
+    publishes commands."""
 
     def __init__(self, node):
         self.node = node
@@ -35,8 +37,8 @@ class Arm:
         self.bad_joints = node.create_publisher(JointState, "/vx300s/joint_states", 10)
 
     def _on_state(self, msg):
-        self.states.append((time.monotonic(), np.array([msg.point.x, msg.point.y,
-                                                        msg.point.z])))
+        self.states.append((conv.time_to_seconds(msg.header.stamp),
+                            np.array([msg.point.x, msg.point.y, msg.point.z])))
 
     def _on_joints(self, msg):
         if list(msg.name) == list(JOINT_NAMES) and len(msg.position) == 6:
@@ -97,10 +99,10 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     start = arm.tip().copy()
     v = np.array([0.1, -0.15])
     first = len(arm.states)
-    first_command = time.monotonic()
+    first_command = time.time()   # the clock the driver stamps its states with
     for _ in range(20):  # 20 Hz for 1 s, then silence
         arm.push(*v)
-        last_command = time.monotonic()
+        last_command = time.time()
         arm.spin_for(0.05)
     arm.spin_for(1.0)
     stamps = np.array([t for t, _ in arm.states[first:]])
@@ -116,8 +118,9 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
     last_motion = stamps[1:][steps > 1e-4].max()
     # The watchdog (0.2 s) stopped the arm: without it the arm would move on for the whole
-    # second. Receipt times carry this process's own delays (0.302 s seen on a loaded run), so
-    # the bound is on the behaviour, not the speed (benchmarks/driver.py times it).
+    # second. Judged on the driver's stamps: receipt times carried this test process's own
+    # delays (0.86 s seen in the whole suite); the bound is on the behaviour, not the speed
+    # (benchmarks/driver.py times it).
     assert last_motion - last_command < 0.6
     # Stopping the node parks the arm in the sleep pose, slowly, and the node exits when the
     # move should be done: within the move's logged duration (at most 5.8 s, checked in
