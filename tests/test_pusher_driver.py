@@ -11,6 +11,7 @@ from osf_viperx.pusher_driver import (
     ASLEEP,
     READY,
     STOPPED,
+    CommandExpired,
     CommandRefused,
     DriverConfig,
     DriverError,
@@ -97,6 +98,25 @@ def test_continuous_commands_stop_when_they_go_stale(kinematics):
         moving = rows[1:, 0][speed > 0.005]
         assert moving.size and moving.max() - last_command < 0.3
         assert any("no command" in text for _, text in logs)
+
+
+def test_a_command_read_late_lives_from_its_stamp_and_an_expired_one_is_dropped(kinematics):
+    config = DriverConfig(mode="continuous", command_timeout=0.2)
+    driver, sim, logs = ready_arm(kinematics, config)
+    with sim:
+        start = sim.tip().copy()
+        with pytest.raises(CommandExpired, match="250 ms after it was sent"):
+            driver.command([0.0, -0.25], sim.time, age=0.25)
+        rows = run_in_loop(sim, driver, 0.5)
+        assert np.abs(rows[:, 1:] - start).max() < 5e-4   # nothing moved
+        sent = sim.time - 0.15    # read 0.15 s after it was sent: 0.05 s of life left
+        sim.send(driver.command([0.0, -0.25], sim.time, age=0.15))
+        rows = run_in_loop(sim, driver, 0.6)
+        speed = np.linalg.norm(np.diff(rows[:, 1:], axis=0), axis=1) / sim.time_step
+        moving = rows[1:, 0][speed > 0.005]
+        assert moving.size and moving.max() - sent < config.command_timeout + \
+            config.plan_lead + 0.03
+        assert driver.state == READY
 
 
 def test_workspace_edges_clip_the_path(kinematics):

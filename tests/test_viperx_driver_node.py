@@ -24,7 +24,7 @@ FAKE_CONTROLLER = REPO / "tests" / "fake_arm_controller.py"
 
 
 class Arm:
-    """Records /pusher/state (with the driver's stamps) and the fake arm's joint states;
+    """Records /pusher/state (stamped when the arm measured it) and the fake arm's joint states;
     publishes commands."""
 
     def __init__(self, node):
@@ -61,9 +61,11 @@ class Arm:
         end = time.monotonic() + seconds
         spin_until(self.node, lambda: time.monotonic() >= end, seconds + 5, "time to pass")
 
-    def push(self, vx, vy, frame="table", wz=0.0):
+    def push(self, vx, vy, frame="table", wz=0.0, stamped=True):
         msg = TwistStamped()
         msg.header.frame_id = frame
+        if stamped:   # as the planner sends them: the driver counts a lifetime from the stamp
+            msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z = vx, vy, wz
         self.cmd.publish(msg)
 
@@ -99,7 +101,7 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     start = arm.tip().copy()
     v = np.array([0.1, -0.15])
     first = len(arm.states)
-    first_command = time.time()   # the clock the driver stamps its states with
+    first_command = time.time()   # the clock the arm stamps its states with
     for _ in range(20):  # 20 Hz for 1 s, then silence
         arm.push(*v)
         last_command = time.time()
@@ -117,10 +119,11 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     assert 0.9 * streamed < travelled / np.linalg.norm(v) < streamed + 0.4, (travelled, streamed)
     steps = np.linalg.norm(np.diff(tips, axis=0), axis=1)
     last_motion = stamps[1:][steps > 1e-4].max()
-    # The watchdog (0.2 s) stopped the arm: without it the arm would move on for the whole
-    # second. Judged on the driver's stamps: receipt times carried this test process's own
-    # delays (0.86 s seen in the whole suite); the bound is on the behaviour, not the speed
-    # (benchmarks/driver.py times it).
+    # The watchdog (0.2 s from each command's stamp) stopped the arm: without it the arm would
+    # move on for the whole second. Judged on the arm's own stamps, which /pusher/state carries:
+    # receipt times carry each process's queueing (0.96 s seen under the whole suite's load
+    # when the driver counted a lifetime from reading a command); the bound is on the
+    # behaviour, not the speed (benchmarks/driver.py times it).
     assert last_motion - last_command < 0.6
     # Stopping the node parks the arm in the sleep pose, slowly, and the node exits when the
     # move should be done: within the move's logged duration (at most 5.8 s, checked in

@@ -59,9 +59,11 @@ class SimulatedArm:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def send(self, path: JointPath, lead: float = 0.02) -> None:
-        """What the driver publishes, as the controller receives it now."""
-        self.world.send_arm_path(path, lead)
+    def send(self, path: JointPath | None, lead: float = 0.02) -> None:
+        """What the driver publishes, as the controller receives it now (None: the driver had
+        nothing to send)."""
+        if path is not None:
+            self.world.send_arm_path(path, lead)
 
     def step(self) -> None:
         self.world.physics_step(np.zeros(2))

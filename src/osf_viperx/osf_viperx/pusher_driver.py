@@ -8,8 +8,8 @@ the segment is slowed down (the tip keeps its line and arrives late), never sped
 
 Modes: ``action``, each command is one action (the appendix's 50/240 s), after which the arm
 holds; ``continuous``, the arm follows the latest command, and every path ends at the command's
-expiry (``command_timeout`` after it arrived), so stale commands stop the arm even if the driver
-itself stops running. Moves to and from the sleep pose go slowly through an approach height.
+expiry (``command_timeout`` after it was sent, by its stamp), so stale commands stop the arm even
+if the driver itself stops running, or works through a backlog of them. Moves to and from the sleep pose go slowly through an approach height.
 Anything that would break a limit is refused with a reason (``CommandRefused``) or clipped, and
 every path is checked against the joint limits before it is handed out.
 """
@@ -39,6 +39,11 @@ WAITING, MOVING, READY, STOPPED, ASLEEP = "waiting", "moving", "ready", "stopped
 
 class CommandRefused(ValueError):
     """A command the driver will not execute; the text is the reason, for the log."""
+
+
+class CommandExpired(ValueError):
+    """A continuous-mode command that arrived after its lifetime (a backlog, or clocks apart):
+    dropped, not refused, since a fresher one is behind it."""
 
 
 class DriverError(RuntimeError):
@@ -351,9 +356,9 @@ class PusherDriver:
         return _then(lift, self._sleep_to_ready(lift[0][-1], lift[1][-1]))
 
     # --- commands --------------------------------------------------------------------------
-    def command(self, velocity, now: float) -> JointPath | None:
-        """A planar tip velocity (vx, vy) in the table frame, m/s; returns the path to send
-        (None: a stop while not pushing, nothing to send)."""
+    def command(self, velocity, now: float, age: float | None = None) -> JointPath | None:
+        """A planar tip velocity (vx, vy) in the table frame, m/s, sent ``age`` s before
+        ``now`` (its stamp; None: now); returns the path to send (None: nothing to send)."""
         v = np.asarray(velocity, dtype=float).reshape(-1)
         cfg = self.config
         if v.shape != (2,) or not np.all(np.isfinite(v)):
@@ -370,8 +375,16 @@ class PusherDriver:
             raise CommandRefused("joint states are stale")
         if cfg.mode == "action":
             return self._push(v, now, cfg.action_duration)
-        self._command, self._command_time = v, now
-        return self._push(v, now, min(cfg.horizon, cfg.command_timeout))
+        # A command's lifetime counts from when it was sent: one that waited in a queue behind
+        # a busy core must not move the arm for a whole lifetime after it is read
+        # (test_viperx_driver_node's streamed stop).
+        lag = max(age or 0.0, 0.0)
+        if lag >= cfg.command_timeout:
+            raise CommandExpired(f"a command arrived {lag * 1000:.0f} ms after it was sent, "
+                                 f"past command_timeout {cfg.command_timeout} s (a backlog, or "
+                                 "the sender's clock apart from this one)")
+        self._command, self._command_time = v, now - lag
+        return self._push(v, now, min(cfg.horizon, cfg.command_timeout - lag))
 
     def _push(self, v: np.ndarray, now: float, duration: float) -> JointPath:
         """The line begins ``plan_lead`` after ``now``, where the path in flight will be then:

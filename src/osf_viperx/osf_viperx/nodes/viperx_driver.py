@@ -38,6 +38,7 @@ from osf_interfaces.msg import PusherStatus
 from osf_viperx.joint_trajectory import JointPath
 from osf_viperx.pusher_driver import (
     ASLEEP,
+    CommandExpired,
     CommandRefused,
     DriverConfig,
     DriverError,
@@ -174,7 +175,10 @@ class ViperXDriver(Node):
         if not self._started and self.settings.start_on_launch:
             self._started = True
             self._try(lambda: self.driver.start(now), "start-up move")
-        stamp = self.get_clock().now().to_msg()
+        # The tip as of the measurement (a state read late from the queue is not newer), unless
+        # the arm's clock is apart from this one.
+        plausible = age is not None and 0.0 <= age <= self.driver.config.joint_state_timeout
+        stamp = msg.header.stamp if plausible else self.get_clock().now().to_msg()
         self.state_pub.publish(conv.array_to_pusher_state(self.driver.tip(), stamp))
         if now - self._body_sent >= 1.0 / self.settings.body_rate:
             self._body_sent = now
@@ -187,7 +191,10 @@ class ViperXDriver(Node):
             if not_planar:
                 self.get_logger().warning("pusher commands are planar: ignoring linear.z and "
                                           "angular components", throttle_duration_sec=5.0)
-            self._send(self.driver.command(v, time.monotonic()))
+            age = conv.stamp_age(msg.header, self.get_clock().now().to_msg())
+            self._send(self.driver.command(v, time.monotonic(), age))
+        except CommandExpired as err:
+            self.get_logger().warning(f"command dropped: {err}", throttle_duration_sec=1.0)
         except (conv.ConversionError, CommandRefused) as err:
             self.get_logger().warning(f"command refused: {err}", throttle_duration_sec=1.0)
             self._report(refused=f"command refused: {err}")
