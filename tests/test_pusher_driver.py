@@ -266,7 +266,7 @@ def test_the_park_from_anywhere_in_the_workspace_is_short(kinematics):
                 path = driver.sleep(0.0)
                 np.testing.assert_allclose(path.sample(path.end)[0], SLEEP_POSE, atol=1e-6)
                 longest = max(longest, path.end - path.start)
-    assert 2.0 < longest <= 5.8
+    assert 2.0 < longest <= 6.0
 
 
 def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
@@ -348,6 +348,55 @@ def test_the_arm_pushes_objects_in_the_world(kinematics):
         assert abs(after[0] - before[0]) < 0.03
         np.testing.assert_allclose(world.pusher_position()[:2], [0.0, 0.15 - 0.8 * 50 / 240],
                                    atol=0.005)
+
+
+@pytest.mark.parametrize("name, xy, velocity", [("004_sugar_box", (0.06, 0.15), (0.2, 0.0)),
+                                                ("006_mustard_bottle", (-0.06, 0.15), (-0.2, 0.0))])
+def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy, velocity):
+    """The dynamics learned pushes by the floating pusher: the arm's pushes must be those. With
+    a 10 cm pusher the wrist pushed these objects' tops (the sugar box toppled, 11 cm from
+    where the floating pusher left it); with the 20 cm one only the pusher touches them, and
+    along the same tip path the floating pusher leaves them within 2 cm and 15 degrees."""
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    from osf_sim_bridge.catalogue import object_spec
+    from osf_sim_bridge.sim_arm import PUSHER_LINK
+    from osf_sim_bridge.world import ArmMount, World, WorldConfig
+
+    start = np.array([[*xy, object_spec(name).dimensions[2] / 2, 0.0, 0.0, 0.0, 1.0]])
+    mount = ArmMount(kinematics.table_from_base, kinematics.tool, tuple(START))
+    with World(WorldConfig(), arm=mount) as world:
+        world.reset([name], start)
+        sim = SimulatedArm.in_world(world)
+        driver = PusherDriver(kinematics)
+        run_in_loop(sim, driver, 0.05)
+        sim.send(driver.start(sim.time))
+        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+        before = world.object_poses()[0]
+        np.testing.assert_allclose(before[:2], xy, atol=0.002)   # the start-up passed it by
+        tips, touching = [sim.tip()], set()
+        for _ in range(4):
+            sim.send(driver.command(velocity, sim.time))
+            for _ in range(50):
+                run_in_loop(sim, driver, sim.time_step)
+                tips.append(sim.tip())
+                touching |= {c[3] for c in pb.getContactPoints(
+                    bodyA=sim.arm.body, bodyB=world._bodies[0], physicsClientId=world.client)}
+        run_in_loop(sim, driver, 0.5)
+        by_arm = world.object_poses()[0]
+    assert touching == {PUSHER_LINK}
+    with World(WorldConfig()) as world:
+        world.reset([name], before[None], pusher_xy=tips[0][:2], settle_steps=0)
+        for a, b in zip(tips[:-1], tips[1:], strict=True):
+            world.physics_step((b[:2] - a[:2]) / world.config.time_step)
+        for _ in range(120):
+            world.physics_step(np.zeros(2))
+        by_pusher = world.object_poses()[0]
+    assert np.linalg.norm(by_arm[:2] - before[:2]) > 0.05    # it was pushed
+    assert np.linalg.norm(by_arm[:2] - by_pusher[:2]) < 0.02
+    turn = Rotation.from_quat(by_arm[3:]) * Rotation.from_quat(by_pusher[3:]).inv()
+    assert turn.magnitude() < np.radians(15)
 
 
 def test_targets_past_the_joint_limits_are_never_commanded(kinematics):

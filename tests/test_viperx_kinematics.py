@@ -59,7 +59,8 @@ def test_the_body_capsules_follow_pybullets_links(kinematics):
             q = rng.uniform(LOWER, UPPER)
             sim.arm.reset(q)
             segments, radii = kinematics.body(q)
-            assert segments.shape == (7, 2, 3) and np.array_equal(radii, BODY_RADII)
+            assert segments.shape == (8, 2, 3) and np.array_equal(radii[:7], BODY_RADII)
+            assert radii[7] == kinematics.tool.radius
             np.testing.assert_allclose(segments[0, 0], kinematics.table_from_base[:3, 3])
             for link in range(6):
                 state = pb.getLinkState(sim.arm.body, link, computeForwardKinematics=1,
@@ -72,7 +73,9 @@ def test_the_body_capsules_follow_pybullets_links(kinematics):
                 np.testing.assert_allclose(along, home[link + 1] - home[link], atol=1e-6)
             np.testing.assert_allclose(segments[1:-1, 1], segments[2:, 0], atol=1e-9)
             end = kinematics.table_from_base @ forward_kinematics(q)
-            np.testing.assert_allclose(segments[-1, 1], end[:3, 3], atol=1e-9)
+            np.testing.assert_allclose(segments[-2, 1], end[:3, 3], atol=1e-9)
+            # the pusher, last, from the end-effector to PyBullet's own tip
+            np.testing.assert_allclose(segments[-1, 1], sim.tip(), atol=1e-6)
 
 
 def test_space_jacobian_matches_finite_differences():
@@ -159,7 +162,7 @@ def test_path_points_after_now_as_a_trajectory_carries_them():
 def test_mount_file_loads_and_bad_ones_are_named(tmp_path):
     mount = load_robot_mount(MOUNT_FILE)
     assert mount.robot_model == "vx300s"
-    np.testing.assert_allclose(mount.table_from_base[:3], [0.0, 0.30, 0.0])
+    np.testing.assert_allclose(mount.table_from_base[:3], [0.0, 0.26, 0.0])
     with pytest.raises(CalibrationFileError, match="nope.yaml does not exist"):
         load_robot_mount(tmp_path / "nope.yaml")
     doc = yaml.safe_load(MOUNT_FILE.read_text())
@@ -184,7 +187,7 @@ def test_a_mount_file_for_another_robot_is_refused(tmp_path):
     path.write_text(yaml.safe_dump(doc))
     with pytest.raises(CalibrationFileError, match="wx250s"):
         load_mount(path)
-    np.testing.assert_allclose(load_mount(MOUNT_FILE)[:3, 3], [0.0, 0.30, 0.0])
+    np.testing.assert_allclose(load_mount(MOUNT_FILE)[:3, 3], [0.0, 0.26, 0.0])
 
 
 def test_sleep_pose_is_within_the_limits():

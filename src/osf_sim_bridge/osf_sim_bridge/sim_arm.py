@@ -29,6 +29,7 @@ LINK_MASS = 0.6         # kg per moving link
 MOTOR_FORCE = 200.0     # N m; strong enough that pushing objects barely deflects the arm
 POSITION_GAIN = 0.6
 VELOCITY_GAIN = 1.0
+PUSHER_LINK = 6         # link index of the pusher
 TIP_LINK = 7            # link index of the pusher tip frame
 
 
@@ -53,7 +54,7 @@ class SimArm:
     """A vx300s multibody mounted at ``table_from_base`` (4x4) in a PyBullet client."""
 
     def __init__(self, client: int, table_from_base: np.ndarray, tool: PusherTool | None = None,
-                 q0=SLEEP_POSE, pusher_radius: float = 0.01):
+                 q0=SLEEP_POSE):
         self.client = client
         self.tool = tool or PusherTool()
         T = np.asarray(table_from_base, dtype=float)
@@ -67,7 +68,7 @@ class SimArm:
         shapes = [_segment_shape(c, [0, 0, 0], e, BODY_RADII[i + 1], grey)
                   for i, e in enumerate(ends)]
         offset = np.asarray(self.tool.offset, dtype=float)
-        shapes.append(_segment_shape(c, [0, 0, 0], offset, pusher_radius, dark))
+        shapes.append(_segment_shape(c, [0, 0, 0], offset, self.tool.radius, dark))
         shapes.append((-1, -1))
         parents = np.vstack([np.zeros(3), points])
         positions = [points[i] - parents[i] for i in range(6)]

@@ -139,7 +139,7 @@ class World:
         if self.arm_mount is not None:
             m = self.arm_mount
             self.arm = SimArm(c, m.table_from_base, m.tool, self.arm_controller.desired(
-                self.time)[0], pusher_radius=cfg.pusher_radius)
+                self.time)[0])
             if self.with_table:
                 self.arm.ignore_collisions_with(self._table)
         elif pusher_xy is not None:

@@ -38,7 +38,9 @@ HOME[:3, 3] = (0.536494, 0.0, 0.42705)
 LOWER = np.radians([-180.0, -106.0, -101.0, -180.0, -107.0, -180.0])
 UPPER = np.radians([180.0, 72.0, 92.0, 180.0, 128.0, 180.0])
 MAX_JOINT_SPEED = np.pi  # rad/s, every joint
-SLEEP_POSE = np.array([0.0, -1.85, 1.55, 0.0, 0.8, 0.0])
+# Interbotix's sleep pose with the wrist raised (0.8 -> 0.0 rad): there the 20 cm pusher lies
+# level, its tip 0.30 m above the table; in the gripper's own pose it would hang 1 cm above it.
+SLEEP_POSE = np.array([0.0, -1.85, 1.55, 0.0, 0.0, 0.0])
 # The joint points the screw axes pass through at zero (base frame), for building link shapes.
 JOINT_POINTS = np.array([
     [0.0, 0.0, 0.079],  # the waist axis is vertical; its height only places the link shapes
@@ -144,9 +146,13 @@ def within_limits(q, tolerance: float = 1e-9) -> bool:
 @dataclass(frozen=True)
 class PusherTool:
     """The pusher in place of the gripper: its tip ``offset`` in the end-effector frame and its
-    ``axis`` there (unit), which points down the pusher toward the tip."""
-    offset: tuple[float, float, float] = (0.10, 0.0, 0.0)
+    ``axis`` there (unit), which points down the pusher toward the tip. 20 cm long: the wrist
+    (a 2 cm capsule) then clears objects up to 0.18 m tall; with 10 cm it pushed the tops of the
+    mustard bottle and the sugar box (0.175 m), which the dynamics never saw, and toppled the
+    box (test_pusher_driver.py, the arm's pushes of tall objects against the floating pusher)."""
+    offset: tuple[float, float, float] = (0.20, 0.0, 0.0)
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    radius: float = 0.01   # m, as the floating pusher's (the dynamics were trained with it)
 
     def __post_init__(self):
         a = np.asarray(self.axis, dtype=float)
@@ -193,10 +199,13 @@ class PusherKinematics:
         return T[:3, :3] @ self._offset + T[:3, 3], T[:3, :3] @ self._axis
 
     def body(self, q) -> tuple[np.ndarray, np.ndarray]:
-        """The arm's body at ``q`` as table-frame capsules: end points (7, 2, 3) and radii
-        (7,); the pusher itself is not part of it."""
+        """The arm's body at ``q`` as table-frame capsules, the pusher last (from the
+        end-effector to the tip): end points (8, 2, 3) and radii (8,). The pusher is in it so
+        that what hides the objects is kept out of masks whatever its length."""
         T = self.table_from_base
-        return body_segments(q) @ T[:3, :3].T + T[:3, 3], BODY_RADII.copy()
+        links = body_segments(q) @ T[:3, :3].T + T[:3, 3]
+        pusher = np.stack([links[-1, 1], self.tip(q)])
+        return np.vstack([links, pusher[None]]), np.r_[BODY_RADII, self.tool.radius]
 
     def tilt(self, q) -> float:
         """Angle between the pusher and the table's vertical, radians."""
