@@ -10,8 +10,9 @@ Modes: ``action``, each command is one action (the appendix's 50/240 s), after w
 holds; ``continuous``, the arm follows the latest command, and every path ends at the command's
 expiry (``command_timeout`` after it was sent, by its stamp), so stale commands stop the arm even
 if the driver itself stops running, or works through a backlog of them. Moves to and from the
-sleep pose go slowly through an approach height. Anything that would break a limit is refused with a reason (``CommandRefused``) or clipped,
-and every path is checked against the joint limits before it is handed out.
+sleep pose go slowly through an approach height. Anything that would break a limit is refused
+with a reason (``CommandRefused``) or clipped, and every path is checked against the joint
+limits before it is handed out.
 """
 
 from __future__ import annotations
