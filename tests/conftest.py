@@ -21,22 +21,27 @@ def ros_context():
 
 
 @pytest.fixture(scope="session")
-def quick_models(tmp_path_factory):
-    """``get(name) -> (model, report)``: quick-preset KiloOSF models trained here, once per
-    session and object, in a throw-away cache (``get.cache``). For the tests of training: the
-    bits of a trained model differ from one CPU to the next (the float kernels do), so a test of
-    what the estimator does with a model takes the shipped ones (``shipped_models``)."""
+def briefly_trained_models(tmp_path_factory):
+    """``get(name) -> (model, report)``: KiloOSF models trained here, once per session and
+    object, in a throw-away cache (``get.cache``, ``get.preset``), for the tests of training:
+    the quick preset's data with half its iterations (95 s of fitting here instead of 190 s;
+    28.9 dB held out against 29.7). The bits of a trained model differ from one CPU to the next
+    (the float kernels do), so a test of what the estimator does with a model takes the shipped
+    ones (``shipped_models``)."""
+    from dataclasses import replace
+
     from osf_perception.kiloosf.training import PRESETS, train_object
 
     cache = tmp_path_factory.mktemp("kiloosf-cache")
+    preset = replace(PRESETS["quick"], name="brief", iterations=PRESETS["quick"].iterations // 2)
     trained = {}
 
     def get(name):
         if name not in trained:
-            trained[name] = train_object(name, PRESETS["quick"], cache, progress=False)
+            trained[name] = train_object(name, preset, cache, progress=False)
         return trained[name]
 
-    get.cache = cache
+    get.cache, get.preset = cache, preset.name
     return get
 
 

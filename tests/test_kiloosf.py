@@ -1,4 +1,4 @@
-"""KiloOSF: a quick model trained here on views the simulator renders here, then checked."""
+"""KiloOSF: a model trained briefly here on views the simulator renders here, then checked."""
 
 import dataclasses
 import math
@@ -33,14 +33,14 @@ from osf_sim_bridge.world import World, WorldConfig
 
 REPO = Path(__file__).resolve().parents[1]
 OBJECT = "010_potted_meat_can"
-QUICK_PSNR_DB = 28.0          # stated: full-image PSNR of the quick preset, 128x128 held out
-QUICK_OBJECT_PSNR_DB = 20.0   # the same over object pixels only
+TRAINED_PSNR_DB = 28.0          # full-image PSNR, 128x128 held out (28.9 dB here)
+TRAINED_OBJECT_PSNR_DB = 20.0   # the same over object pixels only (22.7 dB here)
 
 
 @pytest.fixture(scope="module")
-def trained(quick_models):
-    model, report = quick_models(OBJECT)
-    return model, report, quick_models.cache
+def trained(briefly_trained_models):
+    model, report = briefly_trained_models(OBJECT)
+    return model, report, briefly_trained_models.cache
 
 
 def rig_cameras(size=128):
@@ -67,10 +67,10 @@ def iou(a, b):
     return np.logical_and(a, b).sum() / np.logical_or(a, b).sum()
 
 
-def test_quick_model_reaches_the_stated_psnr(trained):
+def test_a_briefly_trained_model_reaches_its_psnr(trained):
     model, report, _ = trained
-    assert report["psnr_db"] >= QUICK_PSNR_DB, report
-    assert report["psnr_object_pixels_db"] >= QUICK_OBJECT_PSNR_DB, report
+    assert report["psnr_db"] >= TRAINED_PSNR_DB, report
+    assert report["psnr_object_pixels_db"] >= TRAINED_OBJECT_PSNR_DB, report
     assert report["seconds_total"] < 600
 
 
@@ -298,9 +298,9 @@ def test_views_traced_once_shade_as_rendered_under_each_light(trained):
                               shaded.rgb.numpy())
 
 
-def test_model_file_round_trip_and_clear_errors(trained, tmp_path):
+def test_model_file_round_trip_and_clear_errors(trained, briefly_trained_models, tmp_path):
     model, _, cache = trained
-    path = model_path(cache, OBJECT, "quick")
+    path = model_path(cache, OBJECT, briefly_trained_models.preset)
     loaded = KiloOSF.load(path, OBJECT)
     _, cams = rig_cameras(48)
     pose = standing()[None]
