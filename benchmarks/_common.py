@@ -82,6 +82,12 @@ def alternating_times(fns: dict, repeats: int, warmup: int = 1) -> dict:
     return times
 
 
+def standard_error(values) -> float:
+    """Of the mean; NaN for fewer than two values."""
+    a = [float(v) for v in values]
+    return statistics.stdev(a) / len(a) ** 0.5 if len(a) > 1 else float("nan")
+
+
 def write_results(area: str, figures: dict, notes: dict | None = None) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / f"{area}.json"

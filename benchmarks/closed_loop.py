@@ -76,7 +76,15 @@ from osf_planner.push_planner import position_errors
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, RESULTS, code_digest, file_digest, settings_key, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    REPO,
+    RESULTS,
+    code_digest,
+    file_digest,
+    settings_key,
+    standard_error,
+    write_results,
+)
 
 ENDED = (GoalStatus.STATUS_SUCCEEDED, GoalStatus.STATUS_ABORTED, GoalStatus.STATUS_CANCELED)
 FOURTH_OBJECT = "004_sugar_box"
@@ -325,10 +333,6 @@ def trace(client: Client, names, since: float) -> dict:
         out["truth"].append(np.round(true_poses, 4).tolist())
         out["estimate_pos_err_m"].append(float(position_errors(est_poses, true_poses).mean()))
     return out
-
-
-def standard_error(a: np.ndarray) -> float:
-    return float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
 
 
 def figures_of(records: list[dict]) -> dict:

@@ -59,7 +59,14 @@ from osf_sim_bridge.scenes import PushRecipe
 from osf_sim_bridge.world import World
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, code_digest, file_digest, settings_key, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    REPO,
+    code_digest,
+    file_digest,
+    settings_key,
+    standard_error,
+    write_results,
+)
 
 # Training data are generated with seed 0 (train_dynamics' default): the test trajectories'
 # own seed gives trajectories that neither training nor the choice of epoch saw.
@@ -134,10 +141,6 @@ def rollout_breakdown(model: PropNetDynamics, windows, names: np.ndarray) -> dic
             "by_true_motion_mm": bins,
             "by_object": {n: _part(err[names == n], still[names == n], total)
                           for n in sorted(set(names.ravel()))}}
-
-
-def standard_error(a: np.ndarray) -> float:
-    return float(a.std(ddof=1) / np.sqrt(len(a))) if len(a) > 1 else float("nan")
 
 
 def replan_seconds(model: PropNetDynamics, scenes, config: MPPIConfig, repeats: int) -> list:

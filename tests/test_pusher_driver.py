@@ -266,14 +266,14 @@ def test_the_park_from_anywhere_in_the_workspace_is_short(kinematics):
                 path = driver.sleep(0.0)
                 np.testing.assert_allclose(path.sample(path.end)[0], SLEEP_POSE, atol=1e-6)
                 longest = max(longest, path.end - path.start)
-    assert 2.0 < longest <= 6.0
+    assert 2.0 < longest <= 6.5
 
 
 def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
     driver, sim, logs = ready_arm(kinematics)
     with sim:
-        far = sim.joint_state()[0] + np.array([0.5, 0, 0, 0, 0, 0])
-        halt = driver.joint_state(far, sim.time)  # 7 cm from where it was sent
+        far = sim.joint_state()[0] + np.array([1.0, 0, 0, 0, 0, 0])
+        halt = driver.joint_state(far, sim.time)  # 8 cm from where it was sent
         assert halt is not None and driver.state == STOPPED
         assert any("blocked" in text for _, text in logs)
     driver, sim, logs = ready_arm(kinematics)
@@ -303,7 +303,7 @@ def test_late_joint_states_are_judged_where_the_arm_was_sent_then(kinematics):
             run_in_loop(sim, driver, 50 / 240, state_delay=0.2)
         run_in_loop(sim, driver, 0.3, state_delay=0.2)
         assert driver.state == READY, [text for level, text in logs if level == "error"]
-        far = sim.joint_state()[0] + np.array([0.5, 0, 0, 0, 0, 0])
+        far = sim.joint_state()[0] + np.array([1.0, 0, 0, 0, 0, 0])
         assert driver.joint_state(far, sim.time, 0.2) is not None and driver.state == STOPPED
 
 
@@ -350,9 +350,11 @@ def test_the_arm_pushes_objects_in_the_world(kinematics):
                                    atol=0.005)
 
 
-@pytest.mark.parametrize("name, xy, velocity", [("004_sugar_box", (0.06, 0.15), (0.2, 0.0)),
-                                                ("006_mustard_bottle", (-0.06, 0.15), (-0.2, 0.0))])
-def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy, velocity):
+@pytest.mark.parametrize("name, xy, yaw, velocity", [
+    ("004_sugar_box", (0.06, 0.15), 0.0, (0.2, 0.0)),
+    ("006_mustard_bottle", (-0.06, 0.15), 0.0, (-0.2, 0.0)),
+    ("003_cracker_box", (0.13, 0.14), np.pi / 2, (0.2, 0.0))])
+def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy, yaw, velocity):
     """The dynamics learned pushes by the floating pusher: the arm's pushes must be those. With
     a 10 cm pusher the wrist pushed these objects' tops (the sugar box toppled, 11 cm from
     where the floating pusher left it); with the 20 cm one only the pusher touches them, and
@@ -364,7 +366,8 @@ def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy,
     from osf_sim_bridge.sim_arm import PUSHER_LINK
     from osf_sim_bridge.world import ArmMount, World, WorldConfig
 
-    start = np.array([[*xy, object_spec(name).dimensions[2] / 2, 0.0, 0.0, 0.0, 1.0]])
+    start = np.array([[*xy, object_spec(name).dimensions[2] / 2,
+                       *Rotation.from_euler("z", yaw).as_quat()]])
     mount = ArmMount(kinematics.table_from_base, kinematics.tool, tuple(START))
     with World(WorldConfig(), arm=mount) as world:
         world.reset([name], start)

@@ -126,7 +126,7 @@ def test_streamed_velocity_follows_the_line_stops_when_stale_and_parks(arm_rig):
     # behaviour, not the speed (benchmarks/driver.py times it).
     assert last_motion - last_command < 0.6
     # Stopping the node parks the arm in the sleep pose, slowly, and the node exits when the
-    # move should be done: within the move's logged duration (at most 6.0 s, checked in
+    # move should be done: within the move's logged duration (at most 6.5 s, checked in
     # test_pusher_driver.py) plus its shut-down, on a loaded machine too (the wait is on the
     # clock; a second SIGINT or a kill would end it sooner, never a clean stop).
     asked = time.monotonic()

@@ -162,7 +162,7 @@ def test_path_points_after_now_as_a_trajectory_carries_them():
 def test_mount_file_loads_and_bad_ones_are_named(tmp_path):
     mount = load_robot_mount(MOUNT_FILE)
     assert mount.robot_model == "vx300s"
-    np.testing.assert_allclose(mount.table_from_base[:3], [0.0, 0.26, 0.0])
+    np.testing.assert_allclose(mount.table_from_base[:3], [0.0, 0.24, 0.0])
     with pytest.raises(CalibrationFileError, match="nope.yaml does not exist"):
         load_robot_mount(tmp_path / "nope.yaml")
     doc = yaml.safe_load(MOUNT_FILE.read_text())
@@ -187,7 +187,7 @@ def test_a_mount_file_for_another_robot_is_refused(tmp_path):
     path.write_text(yaml.safe_dump(doc))
     with pytest.raises(CalibrationFileError, match="wx250s"):
         load_mount(path)
-    np.testing.assert_allclose(load_mount(MOUNT_FILE)[:3, 3], [0.0, 0.26, 0.0])
+    np.testing.assert_allclose(load_mount(MOUNT_FILE)[:3, 3], [0.0, 0.24, 0.0])
 
 
 def test_sleep_pose_is_within_the_limits():

@@ -98,3 +98,78 @@ def run_trial(world: World, planner: PushPlanner, goal: np.ndarray,
     errors = np.stack([position_errors(p, goal) for p in poses])
     return TrialResult(errors, np.stack(executed), np.stack(pusher), np.stack(poses), goal,
                          np.array(secs))
+
+
+@dataclass
+class ContinuousResult:
+    initial_error: float
+    final_error: float
+    actions: int              # planned actions the pusher was sent
+    world_seconds: float      # simulated time the episode took
+    plan_seconds: np.ndarray  # (P,) each plan's real planning time
+
+
+def run_continuous_trial(world: World, planner: PushPlanner, goal: np.ndarray,
+                         actions: int = EPISODE_ACTIONS, plan_actions: int = 2,
+                         latency: float = 0.4, scene_rate: float = 10.0,
+                         time_limit: float | None = None) -> ContinuousResult:
+    """Closed loop on ground-truth state in continuous timing, as the planner node streams it:
+    the world runs on in simulated time while each plan is made (for as long as the planning
+    really takes), scenes come ``scene_rate`` times a second and ``latency`` s old, and each plan
+    is sent one action per action duration (``PushEpisode``'s stream), at most ``plan_actions``
+    of it. Without ROS, so the timing is the planner's own, free of the graph's load."""
+    import time
+
+    from osf_interfaces.arrays import SceneArrays
+    from osf_planner.episode import EpisodeSettings, PushEpisode, PusherTrack
+
+    planner.set_goal(goal)
+    names, (lo, hi) = list(world.names), world.bboxes()
+    plan_seconds: list[float] = []
+
+    def policy(poses, pusher, lo_, hi_, step, lead=None):
+        t0 = time.perf_counter()
+        plan = planner.plan_after(poses, pusher, lo_, hi_, lead.prior, lead.shift)
+        plan_seconds.append(time.perf_counter() - t0)
+        return plan
+
+    track = PusherTrack()
+    settings = EpisodeSettings(timing="continuous", scene_timeout=1e3, pusher_timeout=1e3,
+                               action_period=world.config.action_duration,
+                               plan_actions=plan_actions)
+    episode = PushEpisode(SceneArrays(names, goal, lo, hi, np.ones(len(names))), actions, 0.0,
+                          policy, track, settings)
+    dt, every = world.config.time_step, max(1, round(1.0 / (scene_rate * world.config.time_step)))
+    limit = 12.0 * actions if time_limit is None else time_limit
+    clock, tick, velocity = 0.0, 0, np.zeros(2)
+    scenes = [(0.0, world.object_poses(), world.pusher_position())]
+    track.add(scenes[0][2], 0.0, 0.0)
+    initial = float(position_errors(world.object_poses(), goal).mean())
+
+    def run_until(end: float) -> None:
+        nonlocal clock, tick, velocity
+        while clock < end - 1e-9:
+            due = episode.stream.due(clock)
+            velocity = velocity if due is None else due
+            world.physics_step(velocity)
+            clock, tick = clock + dt, tick + 1
+            if tick % every == 0:
+                scenes.append((clock, world.object_poses(), world.pusher_position()))
+                track.add(scenes[-1][2], clock, clock)
+
+    while not episode.done and clock < limit:
+        stamp, poses, pusher = next(s for s in reversed(scenes) if s[0] <= clock - latency
+                                    or s is scenes[0])
+        t0 = time.perf_counter()
+        sent = episode.on_scene(SceneArrays(names, poses, lo, hi, np.ones(len(names))), stamp,
+                                clock)
+        run_until(clock + max(time.perf_counter() - t0, dt))
+        velocity = velocity if sent is None else sent
+        stop = episode.on_tick(clock)
+        velocity = velocity if stop is None else stop
+    run_until(clock + settings.action_period)   # the last action sent plays out
+    episode.stream.stop()
+    velocity = np.zeros(2)
+    run_until(clock + 0.5)                      # and the objects come to rest
+    return ContinuousResult(initial, float(position_errors(world.object_poses(), goal).mean()),
+                            episode.steps, clock, np.array(plan_seconds))

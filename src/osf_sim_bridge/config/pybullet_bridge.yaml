@@ -18,6 +18,6 @@
     pusher: cylinder          # or vx300s: the simulated ViperX 300 (continuous mode, with viperx_driver)
     mount_file: ""            # "" = share/osf_viperx/calib/vx300s_mount.yaml
     robot_name: vx300s
-    tool_offset: [0.20, 0.0, 0.0]   # m, as viperx_driver's: the pusher tip in the end-effector frame
+    tool_offset: [0.23, 0.0, 0.0]   # m, as viperx_driver's: the pusher tip in the end-effector frame
     arm_ready_xy: [0.0, 0.15]
     republish_period: 2.0     # lockstep: s without a command before the state is re-published (same stamp); 0 = never

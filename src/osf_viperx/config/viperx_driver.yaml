@@ -24,7 +24,7 @@
     ready_xy: [0.0, 0.15]     # m
     max_tracking_error: 0.05  # m
     joint_state_timeout: 0.5  # s
-    tool_offset: [0.20, 0.0, 0.0]        # m, pusher tip in the end-effector frame
+    tool_offset: [0.23, 0.0, 0.0]        # m, pusher tip in the end-effector frame
     start_on_launch: true
     sleep_on_shutdown: true
     park_timeout: 10.0        # s, longest wait for the park on shut-down

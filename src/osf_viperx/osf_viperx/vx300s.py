@@ -38,8 +38,8 @@ HOME[:3, 3] = (0.536494, 0.0, 0.42705)
 LOWER = np.radians([-180.0, -106.0, -101.0, -180.0, -107.0, -180.0])
 UPPER = np.radians([180.0, 72.0, 92.0, 180.0, 128.0, 180.0])
 MAX_JOINT_SPEED = np.pi  # rad/s, every joint
-# Interbotix's sleep pose with the wrist raised (0.8 -> 0.0 rad): there the 20 cm pusher lies
-# level, its tip 0.30 m above the table; in the gripper's own pose it would hang 1 cm above it.
+# Interbotix's sleep pose with the wrist raised (0.8 -> 0.0 rad): there the pusher lies level,
+# 0.30 m above the table; in the gripper's own pose its tip would hang at the table.
 SLEEP_POSE = np.array([0.0, -1.85, 1.55, 0.0, 0.0, 0.0])
 # The joint points the screw axes pass through at zero (base frame), for building link shapes.
 JOINT_POINTS = np.array([
@@ -146,11 +146,12 @@ def within_limits(q, tolerance: float = 1e-9) -> bool:
 @dataclass(frozen=True)
 class PusherTool:
     """The pusher in place of the gripper: its tip ``offset`` in the end-effector frame and its
-    ``axis`` there (unit), which points down the pusher toward the tip. 20 cm long: the wrist
-    (a 2 cm capsule) then clears objects up to 0.18 m tall; with 10 cm it pushed the tops of the
-    mustard bottle and the sugar box (0.175 m), which the dynamics never saw, and toppled the
-    box (test_pusher_driver.py, the arm's pushes of tall objects against the floating pusher)."""
-    offset: tuple[float, float, float] = (0.20, 0.0, 0.0)
+    ``axis`` there (unit), which points down the pusher toward the tip. 23 cm long: the wrist
+    (a 2 cm capsule) then clears objects up to 0.21 m tall, the task's cracker box included;
+    with 10 cm it pushed the tops of the mustard bottle and the sugar box (0.175 m), which the
+    dynamics never saw, and toppled the box (test_pusher_driver.py, the arm's pushes of tall
+    objects against the floating pusher)."""
+    offset: tuple[float, float, float] = (0.23, 0.0, 0.0)
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
     radius: float = 0.01   # m, as the floating pusher's (the dynamics were trained with it)
 

@@ -6,7 +6,7 @@ capsules (visualization_msgs markers, for RViz and for camera_ingest, which keep
 background masks). On the first joint state it moves the
 arm slowly to the sleep pose and on to the ready pose, then takes commands; on shut-down it
 parks the arm in the sleep pose and exits when the move should be done: from anywhere in the
-default workspace that move takes at most 6.0 s at the default transit_speed, and the wait is
+default workspace that move takes at most 6.5 s at the default transit_speed, and the wait is
 capped by ``park_timeout`` (10 s), so a stopped node exits within about that plus a second,
 loaded machine or not (the wait is on the clock, not on callbacks). Bad commands are refused
 with a logged reason, malformed joint states are ignored with a warning, and the node keeps
