@@ -191,6 +191,32 @@ def test_continuous_mode_stops_the_pusher_when_commands_go_stale(ros_context):
         node.destroy_node()
 
 
+def test_webcam_frames_come_late_by_the_latency_and_some_are_lost(ros_context):
+    """A continuous bridge's webcams: each frame keeps its exposure's stamp and is published
+    its latency later; a share of them never comes."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("webcam_test", context=context)
+    command = [executable("osf_sim_bridge", "pybullet_bridge"), "--ros-args",
+               "-p", "mode:=continuous", "-p", "publish_rate:=10.0",
+               "-p", "render_width:=32", "-p", "render_height:=24", "-p", "settle_steps:=10",
+               "-p", "objects:=['073g_lego_duplo']", "-p", "webcam_latency:=0.3",
+               "-p", "webcam_drop_rate:=0.3", "-p", "webcam_noise_std:=3.0"]
+    lateness, truths = [], []
+    node.create_subscription(SceneState, "/sim/ground_truth", lambda m: truths.append(m), 10)
+    node.create_subscription(Image, "/cameras/cam0/image_raw", lambda m: lateness.append(
+        conv.time_to_seconds(node.get_clock().now().to_msg()) - conv.time_to_seconds(
+            m.header.stamp)), 10)
+    try:
+        with NodeProcess(command, domain_id) as proc:
+            spin_until(node, lambda: len(lateness) >= 40, 60, "40 frames of cam0")
+            assert min(lateness) >= 0.3, min(lateness)   # never earlier than the latency
+            share = len(lateness) / len(truths)
+            assert 0.45 < share < 0.9, (len(lateness), len(truths))
+            assert proc.proc.poll() is None
+    finally:
+        node.destroy_node()
+
+
 def test_parameters_load_from_yaml(ros_context, tmp_path):
     """The shipped YAML is valid, and a YAML file's values reach the node."""
     context, domain_id = ros_context

@@ -11,8 +11,22 @@ nodes:
     package: osf_sim_bridge
     executable: pybullet_bridge
     params_files: [package://osf_sim_bridge/config/pybullet_bridge.yaml]
-    parameters: {pusher: vx300s, mode: continuous, masks: false,
-                 calibration_shoot: sim_rig/board}
+    parameters:
+      pusher: vx300s
+      mode: continuous
+      masks: false
+      calibration_shoot: sim_rig/board
+      # Webcams in a room (osf_sim_bridge.webcam), at levels chosen, not measured here, for
+      # 640x480 UVC webcams indoors: 2 levels of pixel noise; exposure and white balance
+      # hunting by 3 % and 2 % over about 20 s; one frame in 50 lost; 100 ms from exposure to
+      # the application (two to three frame periods at 30 fps) with 20 ms of jitter. The
+      # light is the bridge's, which the estimator searches for (light.model real) untold.
+      webcam_noise_std: 2.0
+      webcam_exposure_drift: 0.03
+      webcam_white_balance_drift: 0.02
+      webcam_drop_rate: 0.02
+      webcam_latency: 0.1
+      webcam_latency_jitter: 0.02
   calibrator:
     package: osf_perception
     executable: calibrator

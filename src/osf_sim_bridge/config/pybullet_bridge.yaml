@@ -21,3 +21,9 @@
     tool_offset: [0.23, 0.0, 0.0]   # m, as viperx_driver's: the pusher tip in the end-effector frame
     arm_ready_xy: [0.0, 0.15]
     republish_period: 2.0     # lockstep: s without a command before the state is re-published (same stamp); 0 = never
+    webcam_noise_std: 0.0     # webcams (osf_sim_bridge.webcam), all off: the renders as they are
+    webcam_exposure_drift: 0.0
+    webcam_white_balance_drift: 0.0
+    webcam_drop_rate: 0.0
+    webcam_latency: 0.0       # s, continuous mode
+    webcam_latency_jitter: 0.0

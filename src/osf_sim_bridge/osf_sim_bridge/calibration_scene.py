@@ -5,6 +5,7 @@ the calibrator reads. The true poses are the cameras' own, so calibrations can b
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -12,6 +13,7 @@ import numpy as np
 
 from osf_interfaces.arrays import Intrinsics
 from osf_sim_bridge.camera import Light, SimCamera, look_at_pose
+from osf_sim_bridge.webcam import Webcam, WebcamConfig
 from osf_sim_bridge.world import World
 
 CLOTH_SIZE = (1.2, 1.0)   # metres: the table top
@@ -67,13 +69,19 @@ def board_views(count: int, intrinsics: Intrinsics, seed: int = 0) -> list[SimCa
 
 
 def shoot(world: World, cameras: list[SimCamera], folder: str | Path,
-          light: Light | None = None) -> dict[str, np.ndarray]:
+          light: Light | None = None, webcam: WebcamConfig | None = None
+          ) -> dict[str, np.ndarray]:
     """Render every camera, in order, into ``folder``/<name>.png, each picture whole when it
-    appears (written aside, then renamed); their true table-from-camera poses."""
+    appears (written aside, then renamed), through ``webcam``'s noise and drifts if given (the
+    board's corners are then found as noisily as a webcam's); their true table-from-camera
+    poses."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    still = None if webcam is None else replace(webcam, drop_rate=0.0)   # a photo is kept
     for cam in cameras:
         rgb = world.render(cam, light or Light()).rgb
+        if still is not None:
+            rgb = Webcam(cam.name, still).capture(rgb, 0.0)[0]
         aside = folder / f".{cam.name}.tmp.png"
         cv2.imwrite(str(aside), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         os.replace(aside, folder / f"{cam.name}.png")
@@ -82,7 +90,8 @@ def shoot(world: World, cameras: list[SimCamera], folder: str | Path,
 
 def calibration_shoot(rig: list[SimCamera], folder: str | Path, board_image: np.ndarray,
                       board_size: tuple[float, float], table_from_board, extra: int = 6,
-                      seed: int = 0, light: Light | None = None) -> dict[str, np.ndarray]:
+                      seed: int = 0, light: Light | None = None,
+                      webcam: WebcamConfig | None = None) -> dict[str, np.ndarray]:
     """What a person calibrating the rig takes: the board on the table, ``extra`` hand-held
     views for COLMAP, then each rig camera's picture (last, so a calibrator waiting for the rig
     cameras' pictures finds the rest there); the true poses."""
@@ -90,4 +99,4 @@ def calibration_shoot(rig: list[SimCamera], folder: str | Path, board_image: np.
         build_scene(world, board_image, board_size, np.asarray(table_from_board, dtype=float),
                     seed)
         return shoot(world, extra_views(extra, rig[0].intrinsics, seed) + list(rig), folder,
-                     light)
+                     light, webcam)

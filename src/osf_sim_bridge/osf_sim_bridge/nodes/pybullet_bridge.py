@@ -49,6 +49,7 @@ from osf_sim_bridge.calibration_scene import calibration_shoot
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.camera_process import CameraProcessError
 from osf_sim_bridge.rig import RigState, SimRig
+from osf_sim_bridge.webcam import Webcam, WebcamConfig
 from osf_sim_bridge.world import ArmMount, WorldConfig
 from osf_viperx.joint_trajectory import TrajectoryError
 from osf_viperx.vx300s import JOINT_NAMES, PusherTool, load_mount
@@ -85,6 +86,18 @@ class BridgeSettings:
     board_size: tuple[float, float] = (0.28, 0.20)
     board_pose: tuple[float, ...] = (-0.14, 0.10, 0.0005, 1.0, 0.0, 0.0, 0.0)
     shoot_views: int = 6
+    webcam_noise_std: float = 0.0           # the rest: osf_sim_bridge.webcam; all off here
+    webcam_exposure_drift: float = 0.0
+    webcam_white_balance_drift: float = 0.0
+    webcam_drop_rate: float = 0.0
+    webcam_latency: float = 0.0
+    webcam_latency_jitter: float = 0.0
+
+    def webcam(self) -> WebcamConfig:
+        return WebcamConfig(self.webcam_noise_std, self.webcam_exposure_drift,
+                            self.webcam_white_balance_drift, drop_rate=self.webcam_drop_rate,
+                            latency=self.webcam_latency,
+                            latency_jitter=self.webcam_latency_jitter, seed=self.seed)
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -98,6 +111,7 @@ class BridgeSettings:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.republish_period < 0:
             raise ValueError(f"republish_period must be >= 0, got {self.republish_period}")
+        self.webcam()   # its own checks, named
         if (self.render_width == 0) != (self.render_height == 0) or min(
                 self.render_width, self.render_height) < 0:
             raise ValueError("render_width and render_height are both 0 (native) or both > 0")
@@ -139,6 +153,16 @@ PARAMETERS = {
     "board_size": "the printed board's width and height, m",
     "board_pose": "the board's top-left corner on the table [x, y, z, qx, qy, qz, qw]",
     "shoot_views": "hand-held views besides the rig cameras' in the calibration shoot",
+    "webcam_noise_std": "webcams: Gaussian pixel noise, 8-bit levels (frames, empty-table "
+                        "captures and board pictures)",
+    "webcam_exposure_drift": "webcams: spread of each camera's exposure gain as it drifts "
+                             "(0.05: about 5 %)",
+    "webcam_white_balance_drift": "webcams: the same for each colour channel's gain",
+    "webcam_drop_rate": "webcams: the chance a frame is lost",
+    "webcam_latency": "webcams, continuous mode: s from a frame's exposure (its stamp) to its "
+                      "publication",
+    "webcam_latency_jitter": "webcams, continuous mode: spread of that latency, s "
+                             "(half-normal, added)",
 }
 
 
@@ -168,6 +192,8 @@ class PyBulletBridge(Node):
                      self.create_publisher(Image, f"/cameras/{c.name}/mask", 5),
                      self.create_publisher(MaskLabels, f"/cameras/{c.name}/mask_labels", 5))
             for c in cams}
+        self._webcams = {c.name: Webcam(c.name, s.webcam()) for c in cams}
+        self._late: list[tuple[float, int, tuple]] = []   # (due, order, frame) for latency
         latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self._background_pubs = {c.name: self.create_publisher(
             Image, f"/cameras/{c.name}/background", latched) for c in cams}
@@ -226,7 +252,8 @@ class PyBulletBridge(Node):
         t0 = time.monotonic()
         calibration_shoot([SimCamera.from_calibration(c) for c in rig], s.calibration_shoot,
                           cv2.cvtColor(board, cv2.COLOR_BGR2RGB), s.board_size, s.board_pose,
-                          s.shoot_views, s.seed, self.rig.light)
+                          s.shoot_views, s.seed, self.rig.light,
+                          s.webcam() if s.webcam().active else None)
         self.get_logger().info(f"board pictures of {len(rig)} cameras and {s.shoot_views} "
                                f"other views in {s.calibration_shoot} "
                                f"({time.monotonic() - t0:.1f} s)")
@@ -315,6 +342,7 @@ class PyBulletBridge(Node):
         """Continuous: publish the frames the camera process finished, and hand it the next
         snapshot once a frame period has passed."""
         try:
+            self._publish_late()
             frames = self._apart.frames(0.0)
             if frames is not None:
                 self._publish_frames(frames, self._frame_labels, self._frame_stamp)
@@ -342,7 +370,9 @@ class PyBulletBridge(Node):
 
     def _publish_backgrounds(self) -> None:
         stamp = self.get_clock().now().to_msg()
+        still = replace(self.settings.webcam(), drop_rate=0.0)   # a latched capture is kept
         for cam, rgb in self.rig.empty_table():
+            rgb = Webcam(cam.name, still).capture(rgb, 0.0)[0]
             self._background_pubs[cam.name].publish(conv.numpy_to_image(
                 rgb, "rgb8", Header(stamp=stamp, frame_id=cam.name)))
 
@@ -375,18 +405,42 @@ class PyBulletBridge(Node):
             self._pusher_pub.publish(conv.array_to_pusher_state(state.pusher, stamp))
 
     def _publish_frames(self, views, labels: list[str], stamp) -> None:
-        for cam, _ in views:
+        """Each camera's frame as its webcam delivers it: dropped, or now, or (continuous)
+        its latency after the stamp, the stamp kept."""
+        t = conv.time_to_seconds(stamp)
+        now = time.monotonic()
+        frames = []
+        for cam, render in views:
+            rgb, delay = self._webcams[cam.name].capture(render.rgb, t)
+            if rgb is None:
+                continue
+            frame = (cam, rgb, render.labels, labels, stamp)
+            if self._apart is not None and delay > 0:
+                self._late.append((now + delay, len(self._late), frame))
+            else:
+                frames.append(frame)
+        self._send_frames(frames)
+
+    def _publish_late(self) -> None:
+        now = time.monotonic()
+        due = sorted((f for f in self._late if f[0] <= now), key=lambda f: f[:2])
+        if due:
+            self._late = [f for f in self._late if f[0] > now]
+            self._send_frames([f[2] for f in due])
+
+    def _send_frames(self, frames) -> None:
+        for cam, _, _, labels, stamp in frames:
             _, info_pub, _, labels_pub = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
             info_pub.publish(conv.intrinsics_to_camera_info(cam.intrinsics, cam_header))
             if self.settings.masks:
                 labels_pub.publish(MaskLabels(header=cam_header, labels=labels))
-        for cam, render in views:
+        for cam, rgb, label_image, labels, stamp in frames:
             image_pub, _, mask_pub, _ = self._cam_pubs[cam.name]
             cam_header = Header(stamp=stamp, frame_id=cam.name)
             if self.settings.masks:
-                mask_pub.publish(conv.numpy_to_mask(render.labels, labels, cam_header))
-            image_pub.publish(conv.numpy_to_image(render.rgb, "rgb8", cam_header))
+                mask_pub.publish(conv.numpy_to_mask(label_image, labels, cam_header))
+            image_pub.publish(conv.numpy_to_image(rgb, "rgb8", cam_header))
 
     def _scene_msg(self, state: RigState, stamp) -> SceneState:
         arrays = conv.SceneArrays(state.names, state.poses, state.bbox_min, state.bbox_max,
