@@ -279,7 +279,10 @@ def test_a_blocked_arm_and_lost_joint_states_halt_it(kinematics):
     driver, sim, logs = ready_arm(kinematics)
     with sim:
         t = sim.time + driver.config.joint_state_timeout + 0.05  # no state since
-        halt = driver.tick(t)
+        # The first tick after the driver was itself held up that long waits for the states
+        # it has not read; the next one, 20 ms on, halts.
+        assert driver.tick(t) is None and driver.state == READY
+        halt = driver.tick(t + 0.02)
         assert halt is not None and driver.state == STOPPED
         with pytest.raises(CommandRefused):
             driver.command([0.1, 0.0], t)

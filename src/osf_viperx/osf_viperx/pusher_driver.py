@@ -129,6 +129,7 @@ class PusherDriver:
         self._command_time = -math.inf
         self._motion_start = -math.inf  # when the plan's own motion begins (see on_time)
         self._halted_for_staleness = False
+        self._last_tick = -math.inf
 
     # --- checks ----------------------------------------------------------------------------
     def check_workspace(self, points_per_side: int = 5) -> None:
@@ -436,7 +437,14 @@ class PusherDriver:
         if self.state == MOVING and self.plan is not None and now >= self.plan.end:
             self.state, self.reason = self._after_move, "the move is done"
             self.log("info", f"the arm is {self.state}")
-        if self.state in (MOVING, READY) and now - self.measured_time > cfg.joint_state_timeout:
+        # A tick long after the last one means the driver itself was held up (a long plan, a
+        # busy core): the joint states it has not read yet are queued, not lost. It judges
+        # them at the next tick, once they could be read (seen: a 0.46 s start-up plan under
+        # load halted the arm on its own delay; test_pusher_driver).
+        held_up = now - self._last_tick > cfg.joint_state_timeout / 2
+        self._last_tick = now
+        if self.state in (MOVING, READY) and not held_up and \
+                now - self.measured_time > cfg.joint_state_timeout:
             why = f"no joint state for {cfg.joint_state_timeout} s"
             self.log("error", f"{why}: halting the arm")
             self._halted_for_staleness = True
