@@ -241,3 +241,20 @@ def test_place_puts_objects_at_poses_without_physics(world):
     np.testing.assert_allclose(world.object_poses(), target, atol=1e-6)
     with pytest.raises(ValueError, match="NaN"):
         world.place(np.full((2, 7), np.nan))
+
+
+def test_the_worlds_clock_keeps_real_time_at_a_control_rate_that_does_not_divide_it():
+    from osf_sim_bridge.realtime import RealTimeSteps
+
+    steps = RealTimeSteps(1.0 / 240.0, max_steps=96)
+    # 100 Hz ticks of 240 Hz physics: 2.4 steps a tick, so a second of ticks is 240 steps.
+    total = sum(steps.advance(0.01)[0] for _ in range(100))
+    assert abs(total - 240) <= 1, total
+    # A stall runs at most max_steps and drops the rest; the time after it is not owed.
+    n, dropped = steps.advance(2.0)
+    assert n == 96 and dropped == pytest.approx(2.0 - 96 / 240, abs=1 / 240)
+    assert steps.advance(0.01)[0] in (2, 3)
+    steps.restart()
+    assert steps.advance(1.0 / 480)[0] == 0 and steps.advance(1.0 / 480)[0] == 1
+    with pytest.raises(ValueError, match="time_step"):
+        RealTimeSteps(0.0, 4)

@@ -48,6 +48,7 @@ from osf_interfaces.srv import ResetEpisode
 from osf_sim_bridge.calibration_scene import calibration_shoot
 from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.camera_process import CameraProcessError
+from osf_sim_bridge.realtime import RealTimeSteps
 from osf_sim_bridge.rig import RigState, SimRig
 from osf_sim_bridge.webcam import Webcam, WebcamConfig
 from osf_sim_bridge.world import ArmMount, WorldConfig
@@ -217,6 +218,8 @@ class PyBulletBridge(Node):
         self._command = np.zeros(2)
         self._command_time = -math.inf
         self._last_tick = time.monotonic()
+        world_config = self.rig.world.config
+        self._steps = RealTimeSteps(world_config.time_step, 4 * world_config.action_steps)
         self._stamp = None          # of the state last published
         self._published = -math.inf
         self._apart = None           # continuous: the cameras' process
@@ -238,6 +241,7 @@ class PyBulletBridge(Node):
             f"{', '.join(s.objects)}, seed {s.seed}")
         self._new_episode(self._publish_observation())
         self._last_tick = time.monotonic()  # the set-up above is not time the world missed
+        self._steps.restart()
 
     def on_shutdown(self) -> None:
         self.rig.close()
@@ -325,13 +329,11 @@ class PyBulletBridge(Node):
         world = self.rig.world
         if now - self._command_time > self.settings.command_timeout:
             self._command = np.zeros(2)
-        wanted = int(round(elapsed / world.config.time_step))
-        substeps = min(wanted, 4 * world.config.action_steps)
-        if substeps < wanted:
+        substeps, dropped = self._steps.advance(elapsed)
+        if dropped > 0:
             self.get_logger().warning(
-                f"the simulation dropped {(wanted - substeps) * world.config.time_step:.2f} s "
-                f"of real time ({elapsed:.2f} s since the last control tick)",
-                throttle_duration_sec=2.0)
+                f"the simulation dropped {dropped:.2f} s of real time ({elapsed:.2f} s since "
+                "the last control tick)", throttle_duration_sec=2.0)
         for _ in range(substeps):
             world.physics_step(self._command)
         if self._joints_pub is not None:
