@@ -327,16 +327,26 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
                  "-p", "tracking.population:=500", "-p", "tracking.image_size:=32",
                  "-p", "tracking.separable:=false"]
     latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
-                           "/osf/light": LightEstimate, "/osf/observation": Observation})
+                           "/osf/light": LightEstimate})
+    # Whether each observation (by its stamp) carried masks: judged on the observation a scene
+    # was estimated from, since the bridge republishes and later ones carry none.
+    masked = {}
+    node.create_subscription(Observation, "/osf/observation", lambda m: masked.__setitem__(
+        conv.time_to_seconds(m.header.stamp), conv.view_to_arrays(m.views[0]).mask is not None),
+        50)
+
+    def had_masks(msg) -> bool:
+        stamp = conv.time_to_seconds(msg.header.stamp)
+        spin_until(node, lambda: stamp in masked, 10.0, "the observation of a scene")
+        return masked[stamp]
+
     reset = node.create_client(ResetEpisode, "/sim/reset_episode")
     command = node.create_publisher(TwistStamped, "/pusher/cmd_vel", 10)
     with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
             NodeProcess(estimator, domain_id) as e:
         try:
-            latest.wait("/osf/scene", 150.0)
+            assert had_masks(latest.wait("/osf/scene", 150.0))
             truth = conv.scene_to_arrays(latest.msgs["/sim/ground_truth"])
-            assert conv.view_to_arrays(latest.msgs["/osf/observation"].views[0]).mask \
-                is not None
             latest.wait("/osf/light", 60.0)   # tracking by appearance needs the light
             moved = truth.poses.copy()
             moved[1, :2] += (0.03, 0.0)        # a new episode, the bottle elsewhere
@@ -348,8 +358,8 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
             assert answer.success, answer.message
             spin_until(node, lambda: latest.msgs["/osf/scene"].header.stamp
                        == answer.scene.header.stamp, 120.0, "the new episode's scene")
-            again = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
             first = latest.msgs["/osf/scene"]
+            again = had_masks(first)
             anew = position_errors(first, answer.scene)
             command.publish(conv.planar_velocity_to_twist(   # 3 cm from its box's corner
                 np.array([0.03 * 240 / 50, 0.0]), node.get_clock().now().to_msg()))
@@ -358,7 +368,7 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
             pushed = latest.msgs["/sim/ground_truth"]
             spin_until(node, lambda: latest.msgs["/osf/scene"].header.stamp
                        == pushed.header.stamp, 120.0, "the scene after the push")
-            observation = conv.view_to_arrays(latest.msgs["/osf/observation"].views[0])
+            observation = had_masks(pushed)
             tracked = position_errors(latest.msgs["/osf/scene"], pushed)
             still = position_errors(first, pushed)
             assert all(p.proc.poll() is None for p in (b, i, e))
@@ -366,7 +376,7 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
             node.destroy_node()
         e.stop()
         log = e.output()
-    assert again.mask is not None and observation.mask is None   # masks once an episode
+    assert again and not observation   # masks once an episode
     assert "a new episode: its scene is estimated afresh" in log, log
     assert max(anew.values()) < 0.01, anew
     assert "empty-table capture received" in log, log

@@ -328,6 +328,16 @@ def test_unsafe_set_ups_are_refused(kinematics):
         driver.start(0.0)
 
 
+def arm_at_ready(world, kinematics):
+    """(sim, driver): the world's arm driven through its start-up to the ready pose."""
+    sim = SimulatedArm.in_world(world)
+    driver = PusherDriver(kinematics)
+    run_in_loop(sim, driver, 0.05)
+    sim.send(driver.start(sim.time))
+    run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+    return sim, driver
+
+
 def test_the_arm_pushes_objects_in_the_world(kinematics):
     """The bridge's option: the world's pusher is the simulated arm, driven by the driver."""
     from osf_sim_bridge.world import ArmMount, World, WorldConfig
@@ -336,11 +346,7 @@ def test_the_arm_pushes_objects_in_the_world(kinematics):
     with World(WorldConfig(settle_steps=240), arm=mount) as world:
         can = [0.0, 0.04, 0.02, 0.0, 0.0, 0.0, 1.0]  # its rim 7 cm in front of the ready spot
         world.reset(["007_tuna_fish_can"], np.array([can]))
-        sim = SimulatedArm.in_world(world)
-        driver = PusherDriver(kinematics)
-        run_in_loop(sim, driver, 0.05)
-        sim.send(driver.start(sim.time))
-        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+        sim, driver = arm_at_ready(world, kinematics)
         before = world.object_poses()[0]
         for _ in range(4):  # 4 actions toward -y at 0.2 m/s: 17 cm, through the can's place
             sim.send(driver.command([0.0, -0.2], sim.time))
@@ -360,7 +366,7 @@ def test_the_arm_pushes_objects_in_the_world(kinematics):
 def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy, yaw, velocity):
     """The dynamics learned pushes by the floating pusher: the arm's pushes must be those. With
     a 10 cm pusher the wrist pushed these objects' tops (the sugar box toppled, 11 cm from
-    where the floating pusher left it); with the 20 cm one only the pusher touches them, and
+    where the floating pusher left it); with the 23 cm one only the pusher touches them, and
     along the same tip path the floating pusher leaves them within 2 cm and 15 degrees."""
     import pybullet as pb
     from scipy.spatial.transform import Rotation
@@ -374,11 +380,7 @@ def test_the_arm_pushes_tall_objects_with_its_pusher_alone(kinematics, name, xy,
     mount = ArmMount(kinematics.table_from_base, kinematics.tool, tuple(START))
     with World(WorldConfig(), arm=mount) as world:
         world.reset([name], start)
-        sim = SimulatedArm.in_world(world)
-        driver = PusherDriver(kinematics)
-        run_in_loop(sim, driver, 0.05)
-        sim.send(driver.start(sim.time))
-        run_in_loop(sim, driver, driver.plan.end - sim.time + 0.2)
+        sim, driver = arm_at_ready(world, kinematics)
         before = world.object_poses()[0]
         np.testing.assert_allclose(before[:2], xy, atol=0.002)   # the start-up passed it by
         tips, touching = [sim.tip()], set()
