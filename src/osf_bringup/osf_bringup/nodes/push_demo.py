@@ -230,6 +230,10 @@ class DemoClient(Node):
 
 def run_episode(client: DemoClient, args, names: list[str],
                 goal_poses: np.ndarray) -> EpisodeRecord:
+    # The arm first at its ready pose: a reset during its start-up placed objects in the path
+    # of its links, which then knocked them (seed 1 of sim_real_rig.yaml: 2 cm before the
+    # first action) or flung them off the table.
+    client.ready_arm(timeout=120.0)
     start, start_stamp = client.reset(args.seed, names)
     goal = conv.SceneArrays(names, goal_poses, start.bbox_min, start.bbox_max,
                             np.ones(len(names)))
