@@ -57,6 +57,7 @@ from tqdm import tqdm
 
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import Launcher
+from osf_bringup.operator import ready_arm
 from osf_bringup.trials import sample_task
 from osf_common.atomic import atomic_write_json
 from osf_common.cache import default_cache_dir
@@ -272,6 +273,8 @@ def run_mode(mode: str, trials: int, args, cache: Path, store: Path) -> list[dic
 
 def run_trial(client: Client, launcher, names, seed, goal, start, pusher_xy, actions,
               perception: bool, continuous: bool = False) -> dict:
+    if any(n.name == "viperx_driver" for n in launcher.graph.nodes):
+        ready_arm(client, lambda s: rclpy.spin_once(client, timeout_sec=s))
     scene, stamp = client.place(names, start, pusher_xy, launcher)
     placed = conv.scene_to_arrays(scene)
     if perception:   # the estimate of the start state, before the clock of the episode runs

@@ -10,6 +10,7 @@ import pytest
 import rclpy
 import yaml
 from geometry_msgs.msg import PointStamped, TwistStamped
+from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -251,5 +252,26 @@ def test_the_bridge_runs_the_simulated_arm_for_the_driver(ros_context):
             assert all(len(b) <= 1 for b in blobs), [v.labels for v in views]
             assert any(ROBOT_LABEL in v.labels for v in views), [v.labels for v in views]
             assert bridge_proc.proc.poll() is None and ingest_proc.proc.poll() is None
+    finally:
+        node.destroy_node()
+
+
+def test_an_operator_waits_for_the_arm_to_end_its_start_up(ros_context):
+    """``operator.ready_arm``, which push_demo and closed_loop.py call before they reset the
+    world: it returns only once the driver's start-up move has put the pusher at the ready
+    pose (a reset before then placed objects in the path of the arm's links)."""
+    from osf_bringup.operator import ready_arm
+
+    context, domain_id = ros_context
+    node = rclpy.create_node("operator_test", context=context)
+    driver = [executable("osf_viperx", "viperx_driver")]
+    try:
+        with NodeProcess(python_script(FAKE_CONTROLLER), domain_id), \
+                NodeProcess(driver, domain_id):
+            arm, executor = Arm(node), SingleThreadedExecutor(context=context)
+            ready_arm(node, arm.spin_for, 120.0, executor)
+            arm.spin_for(0.2)
+            assert np.linalg.norm(arm.tip() - READY) < 0.002, arm.tip()
+            ready_arm(node, arm.spin_for, 5.0, executor)   # a ready arm answers at once
     finally:
         node.destroy_node()

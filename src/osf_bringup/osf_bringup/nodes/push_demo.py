@@ -39,6 +39,7 @@ from osf_bringup.demo import (
 )
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import GraphStopped, Launcher
+from osf_bringup.operator import ready_arm
 from osf_common.cache import default_cache_dir
 from osf_common.nodes import replies
 from osf_common.share import installed_file
@@ -132,24 +133,9 @@ class DemoClient(Node):
 
     def ready_arm(self, timeout: float = 20.0) -> None:
         """Where an arm driver runs (``viperx_driver``), resume it as its operator would and
-        wait until it is ready: it halts on a late joint state (the world's reset can be one)
-        and then refuses every command until resumed. Resume is a no-op on a ready arm."""
-        if not any(n.name == "viperx_driver" for n in self.graph.graph.nodes):
-            return
-        client = self.create_client(Trigger, "/viperx_driver/resume")
-        deadline = time.monotonic() + timeout
-        message = "no answer"
-        while time.monotonic() < deadline:
-            try:
-                answer = replies.call_service(self, client, Trigger.Request(), timeout=5,
-                                              attempt=2)
-                message = answer.message
-                if answer.success and message.endswith("is ready"):
-                    return
-            except replies.NoReply as err:
-                message = str(err)
-            self.settle(0.5)
-        raise RuntimeError(f"the arm driver did not become ready: {message}")
+        wait until it is ready (``operator.ready_arm``)."""
+        if any(n.name == "viperx_driver" for n in self.graph.graph.nodes):
+            ready_arm(self, self.settle, timeout)
 
     def estimate_picture(self, timeout: float) -> np.ndarray | None:
         """The estimator's latest estimate drawn over its first camera (BGR), asked for: it
@@ -230,10 +216,7 @@ class DemoClient(Node):
 
 def run_episode(client: DemoClient, args, names: list[str],
                 goal_poses: np.ndarray) -> EpisodeRecord:
-    # The arm first at its ready pose: a reset during its start-up placed objects in the path
-    # of its links, which then knocked them (seed 1 of sim_real_rig.yaml: 2 cm before the
-    # first action) or flung them off the table.
-    client.ready_arm(timeout=120.0)
+    client.ready_arm(timeout=120.0)   # before the reset: see operator.ready_arm
     start, start_stamp = client.reset(args.seed, names)
     goal = conv.SceneArrays(names, goal_poses, start.bbox_min, start.bbox_max,
                             np.ones(len(names)))
