@@ -57,7 +57,7 @@ from tqdm import tqdm
 
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import Launcher
-from osf_bringup.operator import ready_arm
+from osf_bringup.nodes.operator import ready_arm
 from osf_bringup.trials import sample_task
 from osf_common.atomic import atomic_write_json
 from osf_common.cache import default_cache_dir

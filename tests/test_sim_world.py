@@ -258,3 +258,17 @@ def test_the_worlds_clock_keeps_real_time_at_a_control_rate_that_does_not_divide
     assert steps.advance(1.0 / 480)[0] == 0 and steps.advance(1.0 / 480)[0] == 1
     with pytest.raises(ValueError, match="time_step"):
         RealTimeSteps(0.0, 4)
+
+
+def test_push_demo_reports_an_object_that_fell_over():
+    """push_demo names objects whose up axis turned by more than 30 degrees (a toppled bottle
+    is a failure no final position error shows); a turn about the vertical is no tilt."""
+    from osf_bringup.nodes.push_demo import FALLEN_DEG, tilt_degrees
+
+    def pose(euler, angles):
+        return [0.0, 0.0, 0.0, *Rotation.from_euler(euler, angles, degrees=True).as_quat()]
+
+    start = np.array([pose("z", 0), pose("z", 60), pose("z", 60)])
+    final = np.array([pose("x", 90), pose("z", 170), pose("zx", [170, 20])])
+    np.testing.assert_allclose(tilt_degrees(start, final), [90.0, 0.0, 20.0], atol=1e-6)
+    assert 20.0 < FALLEN_DEG < 90.0

@@ -260,7 +260,7 @@ def test_an_operator_waits_for_the_arm_to_end_its_start_up(ros_context):
     """``operator.ready_arm``, which push_demo and closed_loop.py call before they reset the
     world: it returns only once the driver's start-up move has put the pusher at the ready
     pose (a reset before then placed objects in the path of the arm's links)."""
-    from osf_bringup.operator import ready_arm
+    from osf_bringup.nodes.operator import ready_arm
 
     context, domain_id = ros_context
     node = rclpy.create_node("operator_test", context=context)

@@ -27,6 +27,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
 
@@ -39,7 +40,7 @@ from osf_bringup.demo import (
 )
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import GraphStopped, Launcher
-from osf_bringup.operator import ready_arm
+from osf_bringup.nodes.operator import ready_arm
 from osf_common.cache import default_cache_dir
 from osf_common.nodes import replies
 from osf_common.share import installed_file
@@ -246,6 +247,16 @@ def run_episode(client: DemoClient, args, names: list[str],
                          np.array(client.pusher_path))
 
 
+FALLEN_DEG = 30.0
+
+
+def tilt_degrees(start: np.ndarray, final: np.ndarray) -> np.ndarray:
+    """Per object, how far its up axis turned from the start ((N, 7) poses, degrees)."""
+    up0 = Rotation.from_quat(start[:, 3:]).apply([0.0, 0.0, 1.0])
+    up1 = Rotation.from_quat(final[:, 3:]).apply([0.0, 0.0, 1.0])
+    return np.degrees(np.arccos(np.clip(np.sum(up0 * up1, axis=1), -1.0, 1.0)))
+
+
 def report(record: EpisodeRecord, names: list[str], plot: Path) -> None:
     initial = position_errors(record.start.poses, record.goal_poses)
     truth = record.truth
@@ -260,6 +271,11 @@ def report(record: EpisodeRecord, names: list[str], plot: Path) -> None:
         estimate = est.poses[[est.names.index(n) for n in names]]
         print(f"push_demo: the final estimate is {position_errors(estimate, final).mean():.3f}"
               f" m from the truth")
+    tilts = tilt_degrees(record.start.poses[[record.start.names.index(n) for n in names]],
+                         final)
+    fallen = [f"{n} ({t:.0f} deg)" for n, t in zip(names, tilts, strict=True) if t > FALLEN_DEG]
+    if fallen:   # the dynamics never saw an object on its side: no plan pushes it back
+        print("push_demo: fell over or tipped: " + ", ".join(fallen))
     print("push_demo: final positions " + ", ".join(
         f"{n} ({x:.3f}, {y:.3f})" for n, (x, y) in zip(names, final[:, :2], strict=True)))
     top_view(plot, names, record.start.poses, record.goal_poses, final, record.pusher_path,
