@@ -383,3 +383,62 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
     assert still[NAMES[1]] > 0.012, still        # the push moved the bottle
     assert max(tracked.values()) < 0.015, (tracked, still)
     assert tracked[NAMES[1]] < still[NAMES[1]] / 3, (tracked, still)
+
+
+def test_an_object_hidden_from_every_camera_does_not_stop_the_scene(ros_context,
+                                                                    estimator_command):
+    """The test sits between the ingest and the estimator and blanks the can out of every
+    view's mask, as an arm or another object hiding it from all three cameras would: the
+    scenes keep coming, the can held where it was last seen at confidence 0; once it shows
+    again it is found, judged on the simulator's truth."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("hidden_test", context=context)
+    bridge = node_command("osf_sim_bridge", "pybullet_bridge", "mode:=continuous",
+                          "publish_rate:=2.0", "settle_steps:=240", "render_width:=320",
+                          "render_height:=240")
+    ingest = [*ingest_command(), "-r", "/osf/observation:=/test/ingested"]
+    hidden, can = {"on": False, "relayed": 0}, NAMES[2]
+    out = node.create_publisher(Observation, "/osf/observation", 5)
+
+    def relay(msg):
+        if hidden["on"]:
+            for view in msg.views:
+                labels = list(view.labels)
+                mask = conv.mask_to_numpy(view.mask, labels).copy()
+                mask[mask == labels.index(can) + 1] = 0
+                view.mask = conv.numpy_to_mask(mask, labels, view.mask.header)
+            hidden["relayed"] += 1
+        out.publish(msg)
+
+    node.create_subscription(Observation, "/test/ingested", relay, 5)
+    scenes = []
+    node.create_subscription(SceneState, "/osf/scene", scenes.append, 20)
+    latest = Latest(node, {"/sim/ground_truth": SceneState})
+
+    def confidence(scene) -> float:
+        return next(o.confidence for o in scene.objects if o.name == can)
+
+    with NodeProcess(bridge, domain_id) as b, NodeProcess(ingest, domain_id) as i, \
+            NodeProcess(estimator_command, domain_id) as e:
+        try:
+            spin_until(node, lambda: bool(scenes), 150.0, "the first scene")
+            seen = conv.scene_to_arrays(scenes[-1]).poses[NAMES.index(can)]
+            hidden["on"], since = True, len(scenes)
+            spin_until(node, lambda: sum(confidence(s) == 0.0 for s in scenes[since:]) >= 3,
+                       120.0, "three scenes with the can hidden")
+            held = [conv.scene_to_arrays(s).poses[NAMES.index(can)] for s in scenes[since:]
+                    if confidence(s) == 0.0]
+            hidden["on"], back = False, len(scenes)
+            spin_until(node, lambda: any(confidence(s) > 0.0 for s in scenes[back:]), 120.0,
+                       "a scene with the can found again")
+            found = next(s for s in scenes[back:] if confidence(s) > 0.0)
+            truth = latest.wait("/sim/ground_truth", 10.0)
+            assert all(p.proc.poll() is None for p in (b, i, e))
+        finally:
+            node.destroy_node()
+        e.stop()
+        log = e.output()
+    assert hidden["relayed"] >= 3
+    assert f"no view shows {can}" in log, log
+    assert max(np.linalg.norm(p[:3] - seen[:3]) for p in held) < 0.005, (held, seen)
+    assert position_errors(found, truth)[can] < 0.015
