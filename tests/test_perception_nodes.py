@@ -442,3 +442,35 @@ def test_an_object_hidden_from_every_camera_does_not_stop_the_scene(ros_context,
     assert f"no view shows {can}" in log, log
     assert max(np.linalg.norm(p[:3] - seen[:3]) for p in held) < 0.005, (held, seen)
     assert position_errors(found, truth)[can] < 0.015
+
+
+def test_a_graph_started_right_after_another_episode_estimates_the_new_scene(
+        ros_context, estimator_command, tmp_path):
+    """The estimator keeps its estimate for a restart's warm start (``state_file``); a graph
+    started seconds later on another scene must not take the kept poses for it: the warm start
+    does not fit the new masks, so the scene is searched afresh, judged on the truth. As on a
+    real rig, no world tells the estimator of a new episode (the bridge's /osf/episode is kept
+    from it), so the fit is all that stands between it and the old poses."""
+    context, domain_id = ros_context
+    node = rclpy.create_node("after_another_test", context=context)
+    state = tmp_path / "last_scene.json"
+    estimator = [*estimator_command, "-p", f"state_file:={state}",
+                 "-r", "/osf/episode:=/test/no_episode"]
+    found, logs = {}, {}
+    for seed in (3, 8):
+        bridge = node_command("osf_sim_bridge", "pybullet_bridge", f"seed:={seed}",
+                              "settle_steps:=240")
+        latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState})
+        with NodeProcess(bridge, domain_id), NodeProcess(ingest_command(), domain_id), \
+                NodeProcess(estimator, domain_id) as e:
+            scene = latest.wait("/osf/scene", 150.0)
+            truth = latest.wait("/sim/ground_truth", 10.0)
+            found[seed] = (position_errors(scene, truth), conv.scene_to_arrays(truth))
+            e.stop()
+            logs[seed] = e.output()
+        assert state.exists()
+    node.destroy_node()
+    moved = np.linalg.norm(found[3][1].poses[:, :2] - found[8][1].poses[:, :2], axis=1)
+    assert moved.min() > 0.05, moved               # the second scene is another one
+    assert "warm start" in logs[8] and "does not fit" in logs[8], logs[8]
+    assert max(found[8][0].values()) < 0.015, found[8][0]
