@@ -466,9 +466,10 @@ def test_a_graph_started_right_after_another_episode_estimates_the_new_scene(
             scene = latest.wait("/osf/scene", 150.0)
             truth = latest.wait("/sim/ground_truth", 10.0)
             found[seed] = (position_errors(scene, truth), conv.scene_to_arrays(truth))
+            # Kept right after the scene is sent: a stop before then would leave nothing.
+            spin_until(node, state.exists, 30.0, "the kept estimate")
             e.stop()
             logs[seed] = e.output()
-        assert state.exists()
     node.destroy_node()
     moved = np.linalg.norm(found[3][1].poses[:, :2] - found[8][1].poses[:, :2], axis=1)
     assert moved.min() > 0.05, moved               # the second scene is another one
