@@ -31,7 +31,15 @@ from osf_sim_bridge.catalogue import object_spec
 from osf_sim_bridge.scenes import sample_scene
 from osf_sim_bridge.world import World
 
-from ros_harness import REPO, NodeProcess, call_service, python_script, send_goal, spin_until
+from ros_harness import (
+    REPO,
+    NodeProcess,
+    call_service,
+    executable,
+    python_script,
+    send_goal,
+    spin_until,
+)
 
 NAMES = ["003_cracker_box", "006_mustard_bottle", "010_potted_meat_can"]
 RIG = load_calibration(REPO / "calib" / "sim_default.yaml")
@@ -174,3 +182,51 @@ def test_the_real_rig_graph_calibrates_estimates_and_drives_the_arm(
     speeds = [np.hypot(c.twist.linear.x, c.twist.linear.y) for c in seen.commands]
     assert speeds and max(speeds) <= 0.45 + 1e-9 and max(speeds) > 0.0
     assert all(len(t.joint_names) == 6 and t.points for t in seen.trajectories)
+
+
+def camera_errors(cams, truth) -> dict[str, tuple[float, float]]:
+    """Per camera: (position error m, rotation error deg) against the true poses."""
+    out = {}
+    for cam in cams:
+        est, true = np.asarray(cam.table_from_camera), truth[cam.name]
+        turn = Rotation.from_quat(est[3:]).inv() * Rotation.from_quat(true[3:])
+        out[cam.name] = (float(np.linalg.norm(est[:3] - true[:3])),
+                         float(np.degrees(turn.magnitude())))
+    return out
+
+
+def test_the_calibrator_calibrates_on_start_from_the_board_pictures(ros_context, tmp_path,
+                                                                     rig_folders):
+    """``calibrate_on_start``, as sim_real_rig.yaml runs it: the calibrator calibrates by
+    itself once the folder's pictures are newer than its output file, writes the file and
+    publishes /osf/calibration latched, so a node that subscribes later still gets it. Judged
+    against the poses the pictures were taken from: within 5 mm and 0.5 degrees, the
+    acceptance of the real rig's rehearsal."""
+    from rclpy.qos import QoSDurabilityPolicy, QoSProfile
+
+    from osf_interfaces.msg import CameraCalibration
+
+    context, domain_id = ros_context
+    root, cameras, _ = rig_folders
+    output = tmp_path / "rig.yaml"
+    calibrator = [executable("osf_perception", "calibrator"), "--ros-args",
+                  "-p", "calibrate_on_start:=true", "-p", f"image_folder:={root / 'board'}",
+                  "-p", f"output_file:={output}",
+                  "-p", f"intrinsics_file:={REPO / 'calib' / 'sim_default.yaml'}"]
+    node = rclpy.create_node("calibrate_on_start_test", context=context)
+    got = []
+    latched = QoSProfile(depth=1, durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    try:
+        with NodeProcess(calibrator, domain_id):
+            spin_until(node, lambda: output.exists(), 240.0, "the calibration file")
+            node.create_subscription(CameraCalibration, "/osf/calibration", got.append,
+                                     latched)   # subscribed after it was published
+            spin_until(node, lambda: bool(got), 30.0, "the latched calibration")
+    finally:
+        node.destroy_node()
+    published = camera_errors([conv.calibrated_camera_to_arrays(c) for c in got[-1].cameras],
+                              cameras)
+    written = camera_errors(load_calibration(output), cameras)
+    print("camera errors (m, deg):", published)
+    assert set(published) == {c.name for c in RIG} and published == written
+    assert all(m < 0.005 and deg < 0.5 for m, deg in published.values()), published
