@@ -7,6 +7,7 @@ rendered from: the calibration, the estimated poses and names, and joint traject
 move the arm's tip."""
 
 import os
+import time
 
 import cv2
 import numpy as np
@@ -14,11 +15,13 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.action import ActionClient
+from rclpy.executors import SingleThreadedExecutor
 from scipy.spatial.transform import Rotation
 from trajectory_msgs.msg import JointTrajectory
 
 from osf_bringup.graph import GraphFile
 from osf_bringup.launcher import Launcher
+from osf_bringup.nodes.operator import ready_arm
 from osf_interfaces import conversions as conv
 from osf_interfaces.action import PushToGoal
 from osf_interfaces.calibration_file import load_calibration
@@ -103,6 +106,11 @@ def graph(tmp_path, root, shipped_models, dynamics_path):
     return GraphFile.load(REPO / "src/osf_bringup/graphs/real_rig.yaml", overrides)
 
 
+def spin_for(node, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    spin_until(node, lambda: time.monotonic() >= end, seconds + 5, "time to pass")
+
+
 def watch(launcher) -> bool:
     """False, after letting the runner restart what died (and raise if a required node did)."""
     launcher.poll()
@@ -145,6 +153,10 @@ def test_the_real_rig_graph_calibrates_estimates_and_drives_the_arm(
             # The driver moves the arm from its sleep pose to the ready position on launch.
             spin_until(node, lambda: watch(launcher) or (seen.tips and np.linalg.norm(
                 seen.tips[-1] - [*READY_XY, 0.005]) < 0.005), 60, "the arm at the ready position")
+            # As its operator would: a driver that halted on a late joint state while the
+            # graph started (two cores busy with COLMAP and the first search) is resumed.
+            ready_arm(node, lambda s: spin_for(node, s), 60.0,
+                      SingleThreadedExecutor(context=context))
             ready = seen.tips[-1].copy()
             goal = conv.SceneArrays(first.names, first.poses.copy(), first.bbox_min,
                                     first.bbox_max, np.ones(len(first.names)))
