@@ -328,12 +328,17 @@ def test_masks_in_the_first_frame_only_then_appearance_tracks_a_push(ros_context
                  "-p", "tracking.separable:=false"]
     latest = Latest(node, {"/osf/scene": SceneState, "/sim/ground_truth": SceneState,
                            "/osf/light": LightEstimate})
-    # Whether each observation (by its stamp) carried masks: judged on the observation a scene
-    # was estimated from, since the bridge republishes and later ones carry none.
+    # Whether any observation of a state (by its stamp) carried masks: judged on the state a
+    # scene was estimated from, since the bridge republishes a state (same stamp) and the
+    # ingest sends those without masks.
     masked = {}
-    node.create_subscription(Observation, "/osf/observation", lambda m: masked.__setitem__(
-        conv.time_to_seconds(m.header.stamp), conv.view_to_arrays(m.views[0]).mask is not None),
-        50)
+
+    def on_observation(m):
+        stamp = conv.time_to_seconds(m.header.stamp)
+        masked[stamp] = masked.get(stamp, False) or \
+            conv.view_to_arrays(m.views[0]).mask is not None
+
+    node.create_subscription(Observation, "/osf/observation", on_observation, 50)
 
     def had_masks(msg) -> bool:
         stamp = conv.time_to_seconds(msg.header.stamp)
