@@ -24,10 +24,10 @@ def ros_context():
 def briefly_trained_models(tmp_path_factory):
     """``get(name) -> (model, report)``: KiloOSF models trained here, once per session and
     object, in a throw-away cache (``get.cache``, ``get.preset``), for the tests of training:
-    the quick preset's data with half its iterations (95 s of fitting here instead of 190 s;
-    28.9 dB held out against 29.7). The bits of a trained model differ from one CPU to the next
-    (the float kernels do), so a test of what the estimator does with a model takes the shipped
-    ones (``shipped_models``)."""
+    the quick preset's data with half its iterations, which still clears the training test's
+    PSNR bound in half the time. The bits of a trained model differ from one CPU to the next
+    (the float kernels do), so a test of what the estimator does with a model takes the
+    shipped ones (``shipped_models``)."""
     from dataclasses import replace
 
     from osf_perception.kiloosf.training import PRESETS, train_object
@@ -48,10 +48,9 @@ def briefly_trained_models(tmp_path_factory):
 @pytest.fixture(scope="session")
 def trained_dynamics(tmp_path_factory):
     """(model, report, cache, preset): PropNet dynamics trained here once per session, for the
-    test of training: the quick preset's data with a third of its epochs (65 s instead of 95 s
-    here; 3.9 mm of 3-step rollout error against 5.7 mm for not moving). A third of its data
-    too did worse than not moving. Tests of what the planner does with a model take the
-    shipped one (``shipped_dynamics``)."""
+    test of training: the quick preset's data with a third of its epochs, which still beats not
+    moving on held-out rollouts (a third of its data did not). Tests of what the planner does
+    with a model take the shipped one (``shipped_dynamics``)."""
     from dataclasses import replace
 
     from osf_planner.propnet.training import PRESETS, train_dynamics

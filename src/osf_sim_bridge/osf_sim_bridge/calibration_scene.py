@@ -5,7 +5,6 @@ the calibrator reads. The true poses are the cameras' own, so calibrations can b
 from __future__ import annotations
 
 import os
-from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -13,7 +12,7 @@ import numpy as np
 
 from osf_interfaces.arrays import Intrinsics
 from osf_sim_bridge.camera import Light, SimCamera, look_at_pose
-from osf_sim_bridge.webcam import Webcam, WebcamConfig
+from osf_sim_bridge.webcam import WebcamConfig, still_picture
 from osf_sim_bridge.world import World
 
 CLOTH_SIZE = (1.2, 1.0)   # metres: the table top
@@ -77,11 +76,10 @@ def shoot(world: World, cameras: list[SimCamera], folder: str | Path,
     poses."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    still = None if webcam is None else replace(webcam, drop_rate=0.0)   # a photo is kept
     for cam in cameras:
         rgb = world.render(cam, light or Light()).rgb
-        if still is not None:
-            rgb = Webcam(cam.name, still).capture(rgb, 0.0)[0]
+        if webcam is not None:
+            rgb = still_picture(cam.name, webcam, rgb)
         aside = folder / f".{cam.name}.tmp.png"
         cv2.imwrite(str(aside), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
         os.replace(aside, folder / f"{cam.name}.png")

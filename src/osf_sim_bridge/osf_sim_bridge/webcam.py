@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -82,3 +82,9 @@ class Webcam:
             self._log_gain = self._log_gain * decay + self._rng.normal(0.0, 1.0, 4) * spread \
                 * math.sqrt(1.0 - decay ** 2)
         self._time = t
+
+
+def still_picture(name: str, config: WebcamConfig, rgb: np.ndarray) -> np.ndarray:
+    """One picture taken and kept (a board photo, a latched empty-table capture): through the
+    camera's noise and a draw of its drifts, never lost."""
+    return Webcam(name, replace(config, drop_rate=0.0)).capture(rgb, 0.0)[0]

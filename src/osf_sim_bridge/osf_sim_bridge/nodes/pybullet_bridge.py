@@ -50,7 +50,7 @@ from osf_sim_bridge.camera import Light, SimCamera
 from osf_sim_bridge.camera_process import CameraProcessError
 from osf_sim_bridge.realtime import RealTimeSteps
 from osf_sim_bridge.rig import RigState, SimRig
-from osf_sim_bridge.webcam import Webcam, WebcamConfig
+from osf_sim_bridge.webcam import Webcam, WebcamConfig, still_picture
 from osf_sim_bridge.world import ArmMount, WorldConfig
 from osf_viperx.joint_trajectory import TrajectoryError
 from osf_viperx.vx300s import JOINT_NAMES, PusherTool, load_mount
@@ -372,9 +372,8 @@ class PyBulletBridge(Node):
 
     def _publish_backgrounds(self) -> None:
         stamp = self.get_clock().now().to_msg()
-        still = replace(self.settings.webcam(), drop_rate=0.0)   # a latched capture is kept
         for cam, rgb in self.rig.empty_table():
-            rgb = Webcam(cam.name, still).capture(rgb, 0.0)[0]
+            rgb = still_picture(cam.name, self.settings.webcam(), rgb)
             self._background_pubs[cam.name].publish(conv.numpy_to_image(
                 rgb, "rgb8", Header(stamp=stamp, frame_id=cam.name)))
 
