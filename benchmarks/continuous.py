@@ -31,6 +31,7 @@ import yaml
 from tqdm import tqdm
 
 from osf_bringup.trials import run_continuous_trial, run_trial, sample_task
+from osf_common.atomic import atomic_write_json
 from osf_common.cache import default_cache_dir
 from osf_common.task import EPISODE_ACTIONS
 from osf_planner.mppi import MPPIConfig
@@ -89,9 +90,7 @@ def run(world, model, seeds, plan_actions, actions, store: Path) -> list[dict]:
             records.append(json.loads(path.read_text()))
             continue
         record = trial(world, model, seed, plan_actions, actions)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(record))
-        tmp.replace(path)
+        atomic_write_json(path, record)
         records.append(record)
     return records
 
